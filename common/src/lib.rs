@@ -1,0 +1,26 @@
+//! # common — the contract between the processes
+//!
+//! This crate holds only what the three processes (`plant-sim`, `lidar-sim`,
+//! `controller`) and any foreign plant must agree on:
+//!
+//! * [`msg`] — `#[repr(C)]` wire messages with explicit `#[type_name]`s;
+//! * [`topics`] — service names bound to their payload types, with the paired
+//!   event services used for wake-up, under a configurable prefix;
+//! * [`scenario`] — the typed, validated scenario file read by every process;
+//! * [`map`] — the obstacle map format.
+//!
+//! It never depends on the solver (clarabel) or the geometry engine (parry).
+
+pub mod map;
+pub mod msg;
+pub mod scenario;
+pub mod topics;
+
+pub use map::Map;
+pub use msg::{
+    Input, InputStatus, Obstacle, ObstacleKind, ObstacleSet, SetPoint, State, Telemetry,
+};
+pub use scenario::{Scenario, ScenarioError};
+
+#[cfg(test)]
+mod tests;
