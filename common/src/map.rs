@@ -104,9 +104,12 @@ pub fn rpy_matrix(rpy: [f64; 3]) -> [[f64; 3]; 3] {
     ]
 }
 
+/// A box as (centre, half extents, rotation body → world).
+pub type BoxGeom = ([f64; 3], [f64; 3], [[f64; 3]; 3]);
+
 impl Shape {
     /// (centre, half extents, rotation) of a box shape; `None` for spheres.
-    pub fn as_box(&self) -> Option<([f64; 3], [f64; 3], [[f64; 3]; 3])> {
+    pub fn as_box(&self) -> Option<BoxGeom> {
         match *self {
             Shape::Aabb { min, max } => Some((
                 [0, 1, 2].map(|i| 0.5 * (min[i] + max[i])),

@@ -101,21 +101,14 @@ fn err(op: &'static str, service: &str, e: impl Debug) -> ChannelError {
     }
 }
 
+type PubSubFactory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
 fn open_services<T: Topic>(
     node: &Node<ipc::Service>,
     prefix: &str,
-) -> Result<
-    (
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-            ipc::Service,
-            T::Payload,
-            (),
-        >,
-        iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
-        String,
-    ),
-    ChannelError,
-> {
+) -> Result<(PubSubFactory<T::Payload>, EventFactory, String), ChannelError> {
     let name = service_name::<T>(prefix);
     let sname: ServiceName = name
         .as_str()

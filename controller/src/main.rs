@@ -1,1 +1,2 @@
+//! controller process (wiring added by its issue).
 fn main() {}

@@ -1,1 +1,2 @@
+//! lidar-sim process (wiring added by its issue).
 fn main() {}

@@ -1,1 +1,2 @@
+//! plant-sim process (wiring added by its issue).
 fn main() {}
