@@ -8,6 +8,8 @@
 
 use common::scenario::{BallPlateParams, ModelKind, PlantConfig, TimeDomain};
 
+pub use crate::quadrotor::Quadrotor;
+
 /// Why a model could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
@@ -40,14 +42,32 @@ pub trait Model: Send {
     fn input_limits(&self) -> (Vec<f64>, Vec<f64>);
     /// The default linearisation point (x_eq, u_eq) with f(x_eq, u_eq) = 0 (or x_eq for discrete).
     fn equilibrium(&self) -> (Vec<f64>, Vec<f64>);
+    /// Length of the constant disturbance vector [`Model::set_disturbance`] accepts (0 = none).
+    fn disturbance_dim(&self) -> usize {
+        0
+    }
+    /// Sets a constant external disturbance (the `[plant.noise] wind`), model-specific:
+    /// quadrotor — world-frame force at the centre of mass (N, 3 entries);
+    /// ball-on-plate — additive on [p̈1 p̈2] (m/s², 2 entries); linear — additive on ẋ (or x⁺), nx entries.
+    /// An empty slice clears it. The default accepts only an empty slice.
+    fn set_disturbance(&mut self, d: &[f64]) -> Result<(), ModelError> {
+        if d.is_empty() {
+            Ok(())
+        } else {
+            Err(ModelError::Config(
+                "this model accepts no disturbance".into(),
+            ))
+        }
+    }
 }
 
 /// Builds the model configured in `[plant]`.
 ///
 /// `prediction = true` builds the controller's prediction model, which may
-/// neglect effects the simulator keeps (the quadrotor's centre-of-mass offset r_G).
+/// neglect effects the simulator keeps: the quadrotor's centre-of-mass offset r_G is
+/// set to zero (rigid body about its CoM = geometric centre); the simulator
+/// (`prediction = false`) keeps r_G with the equations written about the geometric centre.
 pub fn build_model(cfg: &PlantConfig, prediction: bool) -> Result<Box<dyn Model>, ModelError> {
-    let _ = prediction;
     match cfg.model {
         ModelKind::BallPlate => Ok(Box::new(BallPlate::new(cfg.ball_plate))),
         ModelKind::Linear => {
@@ -56,9 +76,11 @@ pub fn build_model(cfg: &PlantConfig, prediction: bool) -> Result<Box<dyn Model>
             })?;
             Ok(Box::new(Linear::from_config(l)))
         }
-        ModelKind::Quadrotor => Err(ModelError::Config(
-            "quadrotor model not yet available".into(),
-        )),
+        ModelKind::Quadrotor => Ok(Box::new(if prediction {
+            Quadrotor::prediction(cfg.quadrotor)
+        } else {
+            Quadrotor::new(cfg.quadrotor)
+        })),
     }
 }
 
@@ -71,6 +93,7 @@ pub struct BallPlate {
     /// Parameters.
     pub p: BallPlateParams,
     k: f64,
+    dist: [f64; 2],
 }
 
 impl BallPlate {
@@ -79,6 +102,7 @@ impl BallPlate {
         BallPlate {
             p,
             k: p.m / (p.m + p.ib / (p.r * p.r)),
+            dist: [0.0; 2],
         }
     }
 
@@ -105,8 +129,8 @@ impl Model for BallPlate {
         dx[1] = x[5];
         dx[2] = w1;
         dx[3] = w2;
-        dx[4] = self.k * (p1 * w1 * w1 + p2 * w1 * w2 + self.p.g * t1.sin());
-        dx[5] = self.k * (p2 * w2 * w2 + p1 * w1 * w2 + self.p.g * t2.sin());
+        dx[4] = self.k * (p1 * w1 * w1 + p2 * w1 * w2 + self.p.g * t1.sin()) + self.dist[0];
+        dx[5] = self.k * (p2 * w2 * w2 + p1 * w1 * w2 + self.p.g * t2.sin()) + self.dist[1];
         dx[6] = u[0];
         dx[7] = u[1];
     }
@@ -153,6 +177,21 @@ impl Model for BallPlate {
     fn equilibrium(&self) -> (Vec<f64>, Vec<f64>) {
         (vec![0.0; 8], vec![0.0; 2])
     }
+    fn disturbance_dim(&self) -> usize {
+        2
+    }
+    fn set_disturbance(&mut self, d: &[f64]) -> Result<(), ModelError> {
+        match d.len() {
+            0 => self.dist = [0.0; 2],
+            2 => self.dist = [d[0], d[1]],
+            n => {
+                return Err(ModelError::Config(format!(
+                    "ball-on-plate disturbance needs 2 entries (m/s² on p̈), got {n}"
+                )));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// A user's linear plant from `[plant.linear]`.
@@ -168,6 +207,7 @@ pub struct Linear {
     time: TimeDomain,
     u_min: Vec<f64>,
     u_max: Vec<f64>,
+    dist: Vec<f64>,
 }
 
 impl Linear {
@@ -191,6 +231,7 @@ impl Linear {
                 .clone()
                 .unwrap_or_else(|| vec![f64::NEG_INFINITY; nu]),
             u_max: l.u_max.clone().unwrap_or_else(|| vec![f64::INFINITY; nu]),
+            dist: vec![0.0; nx],
         }
     }
 }
@@ -217,7 +258,7 @@ impl Model for Linear {
             for j in 0..self.nu {
                 s += self.b[i * self.nu + j] * u[j];
             }
-            dx[i] = s;
+            dx[i] = s + self.dist[i];
         }
     }
     fn output(&self, x: &[f64], u: &[f64], y: &mut [f64]) {
@@ -245,5 +286,22 @@ impl Model for Linear {
     }
     fn equilibrium(&self) -> (Vec<f64>, Vec<f64>) {
         (vec![0.0; self.nx], vec![0.0; self.nu])
+    }
+    fn disturbance_dim(&self) -> usize {
+        self.nx
+    }
+    fn set_disturbance(&mut self, d: &[f64]) -> Result<(), ModelError> {
+        if d.is_empty() {
+            self.dist.fill(0.0);
+        } else if d.len() == self.nx {
+            self.dist.copy_from_slice(d);
+        } else {
+            return Err(ModelError::Config(format!(
+                "linear-plant disturbance needs nx = {} entries, got {}",
+                self.nx,
+                d.len()
+            )));
+        }
+        Ok(())
     }
 }
