@@ -1,0 +1,69 @@
+//! `tmpc-report`: writes `summary.json` and the pictures of a finished run.
+//!
+//! The supervisor calls it after all processes have exited, passing their exit codes.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use tracking_mpc::report::{ProcessStatus, read_controller, read_trajectory, summarize};
+
+/// Summarise a run: summary.json plus trajectory/errors/inputs/obstacles PNGs.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// Scenario file of the run.
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Output dir of the run (holds trajectory.csv, controller.csv, ...).
+    #[arg(long)]
+    out: PathBuf,
+    /// Process exit statuses as NAME=CODE (repeatable).
+    #[arg(long = "process", value_parser = parse_proc)]
+    processes: Vec<ProcessStatus>,
+    /// Skip the pictures.
+    #[arg(long)]
+    no_plots: bool,
+}
+
+fn parse_proc(s: &str) -> Result<ProcessStatus, String> {
+    let (name, code) = s
+        .split_once('=')
+        .ok_or_else(|| format!("expected NAME=CODE, got `{s}`"))?;
+    let code = code
+        .parse()
+        .map_err(|_| format!("bad exit code in `{s}`"))?;
+    Ok(ProcessStatus {
+        name: name.to_string(),
+        code,
+    })
+}
+
+fn run(a: Args) -> Result<bool> {
+    let s = common::Scenario::load(&a.scenario)?;
+    let mut summary = summarize(&s, &a.out, &a.processes)?;
+    if !a.no_plots {
+        let traj = read_trajectory(&a.out.join("trajectory.csv")).unwrap_or_default();
+        let ctrl = read_controller(&a.out.join("controller.csv")).unwrap_or_default();
+        if let Err(e) = tracking_mpc::plots::write_plots(&s, &a.out, &traj, &ctrl) {
+            summary.reasons.push(format!("pictures not written: {e:#}"));
+        }
+    }
+    let path = a.out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
+        .with_context(|| format!("write {}", path.display()))?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    Ok(summary.ok)
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("tmpc-report: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
