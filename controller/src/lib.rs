@@ -1,1 +1,87 @@
-//! placeholder
+//! # controller — set-point tracking MPC with avoidance features
+//!
+//! The controller of Santos, Ferramosca & Raffo (2023): MPC for tracking
+//! (Limon et al. 2008) with penalties that keep the predicted and artificial
+//! outputs out of (or inside) given regions. This crate is the library; the
+//! process loop lives in `main.rs`.
+//!
+//! ## Model (module [`design`])
+//! Deviation coordinates about the linearisation point (x_eq, u_eq):
+//! δx⁺ = A δx + B δu, δy = C δx + D δu, with (A, B) from the model's
+//! Jacobians, discretised by exact zero-order hold (default) or Euler. The
+//! design checks the rank condition (6), controllability and (for the terminal
+//! equality) the N-step controllability of Remark 1, solves the DARE for the
+//! LQR gain K and P, and parametrises the steady states as
+//! (x_a, u_a) = M_θ θ with M_θ an orthonormal basis of ker [A−I B];
+//! y_a = y_eq + M_y θ, M_y = C M_x + D M_u.
+//!
+//! ## The problem P_N^O (eq. 15) with cost (11)
+//! Decision variables u(0..N−1) and θ (the paper's (x_a, u_a), through M_θ):
+//!
+//! ```text
+//! V_N = Σ_{j<N} ‖x(j) − x_a‖²_Q + ‖u(j) − u_a‖²_R + ‖x(N) − x_a‖²_P
+//!     + ‖y_a − y_t‖²_κ
+//!     + Σ_i μ_i [ F(y_a, O_i) + Σ_{j=0..N} F(y(j), O_i) ]
+//!     + ρ [ Σ_{j=0..N} max_l viol_l(x(j)) + Σ_{j<N} max_l viol_l(H[x(j);u(j)] ≤ h)
+//!         + ‖G_x x(N) + G_θ θ − g‖₁ ]
+//! s.t.  x(0) = x̂,  x(j+1) = A x(j) + B u(j),  u_min ≤ u(j) ≤ u_max,
+//!       (x_a, u_a) = M_θ θ ∈ λZ.
+//! ```
+//!
+//! * F(y, O) = max(0, g(y))^ε (keep-out: sphere, ellipsoid, box, sensed
+//!   obstacle) or (Π_i max(0, g_i(y)))^ε (keep-in union of ellipsoids, the
+//!   ball-on-plate plate); see [`penalty`].
+//! * Terminal ingredient: Remark 1's equality x(N) = x_a (G_x = I, G_θ = −M_x,
+//!   g = 0) with P = 0. The rows are pluggable ([`design::TerminalSet`]) so the
+//!   invariant set for tracking can replace them.
+//! * **Softness.** The state bounds, the general rows and the terminal
+//!   constraint are enforced by exact penalties (linear in the violation, weight
+//!   ρ = `solver.soft_weight`): one slack per stage for the state bounds (L∞ in
+//!   the stage, summed over stages), one per stage for the general rows, one per
+//!   terminal row. For ρ above the dual norm of the multipliers the soft problem
+//!   has the same solution as the hard one; otherwise every step stays solvable
+//!   against a mismatched plant, and [`StepOutcome::slack_active`] reports it.
+//!   The inputs and λZ_s are hard (always feasible).
+//!
+//! ## The solver: sequential convex programming (module [`control`])
+//! Each iteration linearises the penalty residuals about the current plan
+//! (Gauss–Newton / convex–concave, see [`penalty`]) and solves one sparse QP:
+//!
+//! ```text
+//! min  ½ zᵀPz + qᵀz   with z = [x0 u0 s0 | … | x_N s_N | θ s_a]
+//! keep-out:  s ≥ g(ȳ) + ∇g(ȳ)ᵀ(y − ȳ),  s ≥ 0,  cost μ s² (ε = 2) or μ s (ε = 1)
+//! keep-in:   w_i ≥ ĝ_i(y), w_i ≥ 0,  s ≥ Σ c_i w_i − (n−1) Π ā_i,  s ≥ 0
+//! ```
+//!
+//! The step from the current plan to the QP's plan is globalised by a
+//! backtracking line search on the **true** V_N (the model is linear, the hard
+//! constraints convex, so every convex combination is feasible); a step is
+//! accepted only if V_N strictly decreases. Hence the returned plan never has a
+//! higher V_N than the warm start.
+//!
+//! * **Warm start** (Lemma 3 candidate): the previous plan shifted by one step,
+//!   u(N−1) = K(x(N) − x_a) + u_a, θ kept, states re-simulated from x̂. Cold:
+//!   θ = M_x⁺ δx scaled into λZ_s, inputs from the terminal law.
+//! * **Fixed sparsity.** Rows for `max_sensed` obstacles (and every static
+//!   region) at every output point are allocated once; unused rows read
+//!   0·y − s ≤ 0. Per step only q (target), A's values (linearisations) and b
+//!   (x̂, linearisations) change; P is constant. Clarabel is set up once and
+//!   receives only `update_q/update_A/update_b` (tested against a rebuild).
+//! * **Deadline.** The QP stops through Clarabel's termination callback
+//!   (its `time_limit` counts setup time); no QP is started when the running
+//!   estimate of a QP's time does not fit. In order of preference the step
+//!   returns the best iterate, the warm-start candidate (status
+//!   [`Status::DeadlineFallback`]) or, when no valid plan exists, the steady
+//!   input u_a of the current artificial point ([`Status::SafeStop`]).
+//!   Non-finite solver output is rejected.
+//! * **QP backend** behind [`qp::QpSolver`], variables ordered stage by stage
+//!   ([`qp::Layout`]) for a structure-exploiting replacement.
+
+pub mod control;
+pub mod design;
+pub mod penalty;
+pub mod problem;
+pub mod qp;
+
+pub use control::{Controller, DesignReport, Status, StepOutcome, check_scenario};
+pub use design::DesignError;
