@@ -1,0 +1,402 @@
+//! The iceoryx2 wiring: the [`Link`] over `common::topics`, the realtime loop on
+//! a timerfd, and [`run`], the whole process minus argument parsing.
+//!
+//! # Realtime mode
+//! A `CLOCK_MONOTONIC` timerfd on an absolute grid t₀ + j·Ts is attached to a
+//! WaitSet next to the input listener (iceoryx2's own `attach_interval` has only
+//! 1 ms resolution). State 0 is published at t₀. On tick j the plant applies the
+//! newest input that has arrived (whatever its seq; none new → a miss, the previous
+//! one held, the safe input after 3 misses), integrates x(j−1) → x(j) and publishes
+//! state j. So an input that answers state j−1 within Ts acts on the interval
+//! [j−1, j) exactly as in lockstep; one that comes later acts one interval late.
+//! Latency *within* a sample is not modelled as dead time. If the plant wakes more
+//! than one period late, it catches up (one step per expiration, publishing only
+//! the last state) and counts the extra expirations as overruns. Tick lateness
+//! against the grid is recorded as jitter.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use common::Scenario;
+use common::msg::{Input, State, monotonic_ns};
+use common::scenario::{ModelKind, RunMode};
+use common::topics::{InputTopic, Receiver, Sender, StateTopic, create_node};
+use iceoryx2::prelude::*;
+
+use crate::record::{EndReason, Percentiles, PlantSummary, TrajectoryWriter};
+use crate::run::{
+    Link, LockstepConfig, LoopStats, RunError, Wake, apply, finish, latency_now_us,
+    record_and_advance, run_lockstep, state_msg, total_steps,
+};
+use crate::sim::Simulator;
+
+/// A periodic `CLOCK_MONOTONIC` timerfd on an absolute grid, attachable to a WaitSet.
+#[derive(Debug)]
+pub struct TimerFd(FileDescriptor);
+
+fn timespec_ns(ns: u64) -> libc::timespec {
+    libc::timespec {
+        tv_sec: (ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (ns % 1_000_000_000) as libc::c_long,
+    }
+}
+
+impl TimerFd {
+    /// A timer first expiring at `first_ns` (CLOCK_MONOTONIC) and then every `period_ns`.
+    pub fn absolute(first_ns: u64, period_ns: u64) -> Result<Self, RunError> {
+        // SAFETY: plain syscall with constant flags; the result is checked.
+        let fd = unsafe {
+            libc::timerfd_create(
+                libc::CLOCK_MONOTONIC,
+                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
+            )
+        };
+        let fd = FileDescriptor::new(fd).ok_or_else(|| {
+            RunError::Other(format!(
+                "timerfd_create failed: {}",
+                std::io::Error::last_os_error()
+            ))
+        })?;
+        let spec = libc::itimerspec {
+            it_interval: timespec_ns(period_ns),
+            it_value: timespec_ns(first_ns),
+        };
+        // SAFETY: `fd` is a valid timerfd we own; `spec` is a valid itimerspec.
+        let rc = unsafe {
+            libc::timerfd_settime(
+                fd.native_handle(),
+                libc::TFD_TIMER_ABSTIME,
+                &spec,
+                core::ptr::null_mut(),
+            )
+        };
+        if rc != 0 {
+            return Err(RunError::Other(format!(
+                "timerfd_settime failed: {}",
+                std::io::Error::last_os_error()
+            )));
+        }
+        Ok(TimerFd(fd))
+    }
+
+    /// Number of expirations since the last read (0 if none); consumes the readiness.
+    pub fn read(&self) -> u64 {
+        let mut n = 0u64;
+        // SAFETY: reading 8 bytes into a u64 from a non-blocking timerfd we own.
+        let r = unsafe {
+            libc::read(
+                self.0.native_handle(),
+                (&mut n as *mut u64).cast::<libc::c_void>(),
+                8,
+            )
+        };
+        if r == 8 { n } else { 0 }
+    }
+}
+
+impl FileDescriptorBased for TimerFd {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.0
+    }
+}
+impl SynchronousMultiplexing for TimerFd {}
+
+/// The plant's ports: node, state sender, input receiver.
+pub struct Ports {
+    node: Node<ipc::Service>,
+    state: Sender<StateTopic>,
+    input: Receiver<InputTopic>,
+}
+
+impl Ports {
+    /// Opens the plant's services under `prefix`.
+    pub fn open(prefix: &str) -> Result<Self, RunError> {
+        let node = create_node("plant-sim")?;
+        let state = Sender::<StateTopic>::open(&node, prefix)?;
+        let input = Receiver::<InputTopic>::open(&node, prefix)?;
+        Ok(Ports { node, state, input })
+    }
+
+    fn terminated(&self) -> bool {
+        self.node.wait(Duration::ZERO).is_err()
+    }
+}
+
+struct IpcLink<'a, 'w, 'g> {
+    ports: &'a Ports,
+    ws: &'w WaitSet<ipc::Service>,
+    guard: &'a WaitSetGuard<'w, 'g, ipc::Service>,
+}
+
+impl Link for IpcLink<'_, '_, '_> {
+    fn publish(&mut self, s: &mut State) -> Result<(), RunError> {
+        s.stamp_ns = monotonic_ns();
+        Ok(self.ports.state.send(s)?)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<Wake, RunError> {
+        let input = &self.ports.input;
+        let guard = self.guard;
+        let r = self
+            .ws
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_event_from(guard) {
+                        input.drain_events();
+                    }
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(|e| RunError::Other(format!("waitset: {e:?}")))?;
+        Ok(match r {
+            WaitSetRunResult::TerminationRequest => Wake::Terminate,
+            WaitSetRunResult::Interrupt if self.ports.terminated() => Wake::Terminate,
+            _ => Wake::Ready,
+        })
+    }
+
+    fn drain(&mut self, f: &mut dyn FnMut(&Input)) -> Result<(), RunError> {
+        self.ports.input.for_each(|i| f(i))?;
+        Ok(())
+    }
+}
+
+use iceoryx2::waitset::WaitSetRunResult;
+
+fn new_waitset() -> Result<WaitSet<ipc::Service>, RunError> {
+    WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| RunError::Other(format!("create waitset: {e:?}")))
+}
+
+/// Lockstep over iceoryx2.
+pub fn lockstep_ipc<W: Write>(
+    sim: &mut Simulator,
+    ports: &Ports,
+    rec: &mut TrajectoryWriter<W>,
+    cfg: &LockstepConfig,
+) -> Result<LoopStats, RunError> {
+    let ws = new_waitset()?;
+    let guard = ws
+        .attach_notification(ports.input.listener())
+        .map_err(|e| RunError::Other(format!("attach input listener: {e:?}")))?;
+    let mut link = IpcLink {
+        ports,
+        ws: &ws,
+        guard: &guard,
+    };
+    run_lockstep(sim, &mut link, rec, cfg)
+}
+
+/// Realtime over iceoryx2 (see the module docs).
+pub fn realtime_ipc<W: Write>(
+    sim: &mut Simulator,
+    ports: &Ports,
+    rec: &mut TrajectoryWriter<W>,
+    duration_s: f64,
+) -> Result<LoopStats, RunError> {
+    let n_steps = total_steps(duration_s, sim.ts());
+    let period_ns = ((sim.ts() * 1e9).round() as u64).max(1);
+    let mut stats = LoopStats::default();
+    let mut buf = vec![0.0; sim.nx()];
+    let ws = new_waitset()?;
+    let in_guard = ws
+        .attach_notification(ports.input.listener())
+        .map_err(|e| RunError::Other(format!("attach input listener: {e:?}")))?;
+    let mut link = IpcLink {
+        ports,
+        ws: &ws,
+        guard: &in_guard,
+    };
+    let mut msg = state_msg(sim, &mut buf);
+    link.publish(&mut msg)?;
+    let t0 = msg.stamp_ns;
+    let timer = TimerFd::absolute(t0 + period_ns, period_ns)?;
+    let tick_guard = ws
+        .attach_notification(&timer)
+        .map_err(|e| RunError::Other(format!("attach timerfd: {e:?}")))?;
+    let mut newest: Option<(Input, Option<f64>)> = None;
+    let mut expirations: u64 = 0;
+    'outer: while sim.k() < n_steps {
+        let mut ticks = 0u64;
+        let mut inputs = false;
+        let r = ws
+            .wait_and_process_once(|id| {
+                if id.has_event_from(&in_guard) {
+                    ports.input.drain_events();
+                    inputs = true;
+                }
+                if id.has_event_from(&tick_guard) {
+                    ticks += timer.read();
+                }
+                CallbackProgression::Continue
+            })
+            .map_err(|e| RunError::Other(format!("waitset: {e:?}")))?;
+        match r {
+            WaitSetRunResult::TerminationRequest => {
+                stats.end = Some(EndReason::Signal);
+                break;
+            }
+            WaitSetRunResult::Interrupt if ports.terminated() => {
+                stats.end = Some(EndReason::Signal);
+                break;
+            }
+            _ => {}
+        }
+        if inputs {
+            ports.input.for_each(|inp| {
+                stats.inputs_received += 1;
+                let lat = latency_now_us(inp);
+                if let Some(l) = lat {
+                    stats.latency_us.push(l);
+                }
+                newest = Some((*inp, lat));
+            })?;
+        }
+        if ticks == 0 {
+            continue;
+        }
+        expirations += ticks;
+        let now = monotonic_ns();
+        let grid = t0 + expirations * period_ns;
+        stats.jitter_us.push(now.saturating_sub(grid) as f64 * 1e-3);
+        stats.overruns += ticks - 1;
+        for _ in 0..ticks {
+            let (flags, input_seq, lat) = match newest.take() {
+                Some((inp, lat)) => (apply(sim, &inp), Some(inp.seq), lat),
+                None => (sim.miss(), None, None),
+            };
+            if !record_and_advance(sim, rec, input_seq, flags, lat, &mut stats)? {
+                stats.end = Some(EndReason::Diverged);
+                break 'outer;
+            }
+            if sim.k() >= n_steps {
+                break 'outer;
+            }
+        }
+        let mut msg = state_msg(sim, &mut buf);
+        link.publish(&mut msg)?;
+    }
+    if stats.end.is_none() {
+        stats.end = Some(EndReason::Duration);
+    }
+    drop(tick_guard);
+    finish(sim, &mut link, rec, &mut buf)?;
+    Ok(stats)
+}
+
+/// Where and under which prefix the process runs.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Service prefix.
+    pub prefix: String,
+    /// Output folder for `trajectory.csv` and `plant_summary.json`.
+    pub out_dir: PathBuf,
+}
+
+impl RunOptions {
+    /// Protocol defaults: prefix `tmpc/<scenario name>`, output `Scenario::output_dir()`.
+    pub fn defaults(sc: &Scenario) -> Self {
+        RunOptions {
+            prefix: format!("tmpc/{}", sc.name()),
+            out_dir: sc.output_dir(),
+        }
+    }
+}
+
+fn model_name(k: ModelKind) -> &'static str {
+    match k {
+        ModelKind::BallPlate => "ball_plate",
+        ModelKind::Quadrotor => "quadrotor",
+        ModelKind::Linear => "linear",
+    }
+}
+
+/// Builds the summary from the simulator and the loop statistics.
+pub fn summarize(sc: &Scenario, sim: &Simulator, stats: &mut LoopStats) -> PlantSummary {
+    PlantSummary {
+        scenario: sc.name(),
+        mode: match sc.run.mode {
+            RunMode::Lockstep => "lockstep".into(),
+            RunMode::Realtime => "realtime".into(),
+        },
+        model: model_name(sc.plant.model).into(),
+        ts: sim.ts(),
+        substeps: sim.substeps(),
+        t_end: sim.t(),
+        end: stats.end.unwrap_or(EndReason::Signal),
+        counters: sim.counters(),
+        inputs_received: stats.inputs_received,
+        stale_inputs: stats.stale_inputs,
+        republished: stats.republished,
+        overruns: stats.overruns,
+        jitter_us: Percentiles::of(&mut stats.jitter_us),
+        latency_us: Percentiles::of(&mut stats.latency_us),
+        final_state: sim.state().to_vec(),
+    }
+}
+
+fn create_file(dir: &Path, name: &str) -> Result<File, RunError> {
+    File::create(dir.join(name))
+        .map_err(|e| RunError::Other(format!("cannot create {}: {e}", dir.join(name).display())))
+}
+
+/// The plant process: opens the channels, runs the configured mode to the end and
+/// writes `trajectory.csv` and `plant_summary.json` into `opts.out_dir`.
+/// A diverged state ends the run early and is returned as an error after the records are written.
+pub fn run(sc: &Scenario, opts: &RunOptions) -> Result<PlantSummary, RunError> {
+    std::fs::create_dir_all(&opts.out_dir)
+        .map_err(|e| RunError::Other(format!("cannot create {}: {e}", opts.out_dir.display())))?;
+    let mut sim = Simulator::from_scenario(sc)?;
+    let file = create_file(&opts.out_dir, "trajectory.csv")?;
+    let mut rec = TrajectoryWriter::new(BufWriter::new(file), sim.nx(), sim.nu())?;
+    let ports = Ports::open(&opts.prefix)?;
+    tracing::info!(
+        prefix = %opts.prefix,
+        out = %opts.out_dir.display(),
+        mode = ?sc.run.mode,
+        "plant-sim running {} ({} steps of {} s)",
+        sc.name(),
+        total_steps(sc.run.duration_s, sim.ts()),
+        sim.ts()
+    );
+    let res = match sc.run.mode {
+        RunMode::Lockstep => {
+            let cfg = LockstepConfig::new(sc.run.duration_s, sc.run.lockstep_timeout_ms);
+            lockstep_ipc(&mut sim, &ports, &mut rec, &cfg)
+        }
+        RunMode::Realtime => realtime_ipc(&mut sim, &ports, &mut rec, sc.run.duration_s),
+    };
+    let flushed = rec.flush();
+    let mut stats = match res {
+        Ok(s) => s,
+        Err(e) => {
+            // Still leave a summary of what happened before the failure.
+            let mut st = LoopStats {
+                end: Some(EndReason::Signal),
+                ..Default::default()
+            };
+            let s = summarize(sc, &sim, &mut st);
+            let _ = std::fs::write(opts.out_dir.join("plant_summary.json"), s.to_json());
+            return Err(e);
+        }
+    };
+    flushed?;
+    let summary = summarize(sc, &sim, &mut stats);
+    std::fs::write(opts.out_dir.join("plant_summary.json"), summary.to_json())?;
+    tracing::info!(
+        steps = summary.counters.steps,
+        misses = summary.counters.misses,
+        saturations = summary.counters.saturations,
+        rejections = summary.counters.rejections,
+        end = ?summary.end,
+        "plant-sim finished"
+    );
+    if let Some(d) = &stats.diverged {
+        return Err(RunError::Other(format!("simulation diverged: {d}")));
+    }
+    Ok(summary)
+}

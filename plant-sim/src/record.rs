@@ -1,0 +1,182 @@
+//! Records: `trajectory.csv` rows and the `plant_summary.json` document.
+//!
+//! `trajectory.csv` has the header `t,kind,seq,x0..x{nx-1},u0..u{nu-1},input_seq,flags,latency_us`.
+//! `kind = sample` rows are the published states (true state, before measurement
+//! noise) with the input applied from that sample on; `kind = sub` rows are the
+//! interior RK4 substep points of the interval that follows, with the same input.
+//! The final sample has empty input columns. Numbers use Rust's shortest
+//! round-trip formatting, so the file is bit-exact.
+
+use std::fmt::Write as _;
+use std::io::{self, Write};
+
+use serde::Serialize;
+
+use crate::sim::Counters;
+
+/// Writes `trajectory.csv` rows into any writer (buffered by the caller or not).
+pub struct TrajectoryWriter<W: Write> {
+    out: W,
+    nx: usize,
+    nu: usize,
+    line: String,
+}
+
+impl<W: Write> TrajectoryWriter<W> {
+    /// Wraps `out` and writes the header.
+    pub fn new(mut out: W, nx: usize, nu: usize) -> io::Result<Self> {
+        let mut h = String::from("t,kind,seq");
+        for i in 0..nx {
+            let _ = write!(h, ",x{i}");
+        }
+        for i in 0..nu {
+            let _ = write!(h, ",u{i}");
+        }
+        h.push_str(",input_seq,flags,latency_us\n");
+        out.write_all(h.as_bytes())?;
+        Ok(TrajectoryWriter {
+            out,
+            nx,
+            nu,
+            line: String::with_capacity(64 + 24 * (nx + nu)),
+        })
+    }
+
+    /// Writes one row. `u = None` leaves the input columns empty.
+    pub fn row(
+        &mut self,
+        t: f64,
+        kind: &str,
+        seq: u64,
+        x: &[f64],
+        u: Option<&[f64]>,
+        input_seq: Option<u64>,
+        flags: u32,
+        latency_us: Option<f64>,
+    ) -> io::Result<()> {
+        let l = &mut self.line;
+        l.clear();
+        let _ = write!(l, "{t},{kind},{seq}");
+        for i in 0..self.nx {
+            let _ = write!(l, ",{}", x.get(i).copied().unwrap_or(f64::NAN));
+        }
+        for i in 0..self.nu {
+            match u {
+                Some(u) => {
+                    let _ = write!(l, ",{}", u.get(i).copied().unwrap_or(f64::NAN));
+                }
+                None => l.push(','),
+            }
+        }
+        match input_seq {
+            Some(s) => {
+                let _ = write!(l, ",{s}");
+            }
+            None => l.push(','),
+        }
+        let _ = write!(l, ",{flags},");
+        if let Some(us) = latency_us {
+            let _ = write!(l, "{us:.1}");
+        }
+        l.push('\n');
+        self.out.write_all(l.as_bytes())
+    }
+
+    /// Flushes the underlying writer.
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.out.flush()
+    }
+
+    /// Returns the underlying writer.
+    pub fn into_inner(self) -> W {
+        self.out
+    }
+}
+
+/// p50 / p99 / max of a sample set, in µs.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Percentiles {
+    /// Number of samples.
+    pub n: usize,
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile (nearest rank).
+    pub p99: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+impl Percentiles {
+    /// Nearest-rank percentiles of `v` (sorted in place); `None` if empty or non-finite data only.
+    pub fn of(v: &mut [f64]) -> Option<Self> {
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let rank = |p: f64| {
+            let r = (p * v.len() as f64).ceil() as usize;
+            v[r.clamp(1, v.len()) - 1]
+        };
+        Some(Percentiles {
+            n: v.len(),
+            p50: rank(0.50),
+            p99: rank(0.99),
+            max: v[v.len() - 1],
+        })
+    }
+}
+
+/// Why the run ended.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum EndReason {
+    /// k·Ts reached `run.duration_s`.
+    Duration,
+    /// SIGINT or SIGTERM.
+    Signal,
+    /// The state became non-finite.
+    Diverged,
+}
+
+/// Contents of `plant_summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlantSummary {
+    /// Scenario name.
+    pub scenario: String,
+    /// `lockstep` or `realtime`.
+    pub mode: String,
+    /// Model name.
+    pub model: String,
+    /// Sample time, s.
+    pub ts: f64,
+    /// RK4 substeps per sample.
+    pub substeps: u32,
+    /// Simulated time reached, s.
+    pub t_end: f64,
+    /// Why the run ended.
+    pub end: EndReason,
+    /// Event counters (steps, misses, saturations, rejections, …).
+    #[serde(flatten)]
+    pub counters: Counters,
+    /// Inputs received from the controller (including duplicates and stale ones).
+    pub inputs_received: u64,
+    /// Lockstep: inputs ignored because their seq was older than the awaited k.
+    pub stale_inputs: u64,
+    /// Lockstep: state re-publications while waiting.
+    pub republished: u64,
+    /// Realtime: timer expirations that were late by more than one period (catch-up steps).
+    pub overruns: u64,
+    /// Realtime: tick lateness against the absolute grid, µs.
+    pub jitter_us: Option<Percentiles>,
+    /// Loop latency (plant receive time − Input.state_stamp_ns) of every input received, µs.
+    pub latency_us: Option<Percentiles>,
+    /// Final true state.
+    pub final_state: Vec<f64>,
+}
+
+impl PlantSummary {
+    /// Pretty JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    }
+}

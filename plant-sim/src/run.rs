@@ -1,0 +1,283 @@
+//! The lockstep process loop, written against a [`Link`] so that it runs both
+//! over iceoryx2 ([`crate::ipc`]) and in-process (tests, benches).
+//!
+//! Per protocol.md, for k = 0, 1, …:
+//! 1. publish state k (measured), `t_sim_ns = k·Ts`;
+//! 2. wait for an Input with `seq == k` (older seqs are ignored and counted as stale),
+//!    re-publishing state k every [`LockstepConfig::republish`] while waiting; the wait is
+//!    bounded by [`LockstepConfig::timeout`] (k = 0: [`LockstepConfig::first_timeout`]);
+//!    on timeout count a miss and hold the last input (the safe input after 3 misses);
+//! 3. apply the input (ZOH), record sample k and the substeps, integrate to k+1.
+//!
+//! When k·Ts ≥ duration (or on SIGINT/SIGTERM) the final state is published with
+//! [`State::FLAG_FINAL`] and recorded without an input.
+
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+use common::msg::{Input, State, monotonic_ns};
+use common::topics::ChannelError;
+
+use crate::record::{EndReason, TrajectoryWriter};
+use crate::sim::{SimError, Simulator};
+
+/// Why the process loop failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// iceoryx2 setup or transfer failed.
+    #[error(transparent)]
+    Channel(#[from] ChannelError),
+    /// Writing the records failed.
+    #[error("writing records: {0}")]
+    Io(#[from] std::io::Error),
+    /// The simulator could not be built.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// Anything else (timer, waitset), with context.
+    #[error("{0}")]
+    Other(String),
+}
+
+/// What a [`Link::wait`] woke up for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// Something may have arrived (or the timeout passed): drain and check.
+    Ready,
+    /// SIGINT / SIGTERM.
+    Terminate,
+}
+
+/// The plant's side of the channels.
+pub trait Link {
+    /// Stamps (`stamp_ns`) and publishes a state, waking its listeners.
+    fn publish(&mut self, s: &mut State) -> Result<(), RunError>;
+    /// Blocks at most `timeout` for inputs.
+    fn wait(&mut self, timeout: Duration) -> Result<Wake, RunError>;
+    /// Calls `f` on every pending input, oldest first.
+    fn drain(&mut self, f: &mut dyn FnMut(&Input)) -> Result<(), RunError>;
+}
+
+/// Lockstep timing.
+#[derive(Debug, Clone, Copy)]
+pub struct LockstepConfig {
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// Wait limit per step.
+    pub timeout: Duration,
+    /// Wait limit for k = 0 (start-up).
+    pub first_timeout: Duration,
+    /// Re-publication period of the awaited state.
+    pub republish: Duration,
+}
+
+impl LockstepConfig {
+    /// Protocol defaults: the scenario's timeout, ≥ 10 s for k = 0, re-publish every 100 ms.
+    pub fn new(duration_s: f64, timeout_ms: f64) -> Self {
+        let timeout = Duration::from_secs_f64((timeout_ms.max(0.0)) * 1e-3);
+        LockstepConfig {
+            duration_s,
+            timeout,
+            first_timeout: timeout.max(Duration::from_secs(10)),
+            republish: Duration::from_millis(100),
+        }
+    }
+}
+
+/// What a loop observed, besides the simulator's counters.
+#[derive(Debug, Clone, Default)]
+pub struct LoopStats {
+    /// Why the run ended (`None` while running).
+    pub end: Option<EndReason>,
+    /// Inputs received (all seqs).
+    pub inputs_received: u64,
+    /// Inputs older than the awaited seq (lockstep).
+    pub stale_inputs: u64,
+    /// State re-publications (lockstep).
+    pub republished: u64,
+    /// Late timer expirations (realtime).
+    pub overruns: u64,
+    /// Loop latency of every received input, µs.
+    pub latency_us: Vec<f64>,
+    /// Tick lateness against the grid, µs (realtime).
+    pub jitter_us: Vec<f64>,
+    /// The divergence, if the state blew up.
+    pub diverged: Option<String>,
+}
+
+/// Number of samples of a run: the first k with k·Ts ≥ duration.
+pub fn total_steps(duration_s: f64, ts: f64) -> u64 {
+    let n = duration_s / ts;
+    // Tolerate rounding: 15.0 / 0.25 must be exactly 60 steps.
+    let r = n.round();
+    if (n - r).abs() < 1e-9 * n.max(1.0) {
+        r as u64
+    } else {
+        n.ceil() as u64
+    }
+}
+
+/// The state message for the simulator's current sample (measured state).
+pub(crate) fn state_msg(sim: &mut Simulator, buf: &mut [f64]) -> State {
+    sim.measure(buf);
+    let t_ns = (sim.k() as f64 * sim.ts() * 1e9).round() as u64;
+    State::new(sim.k(), t_ns, buf)
+}
+
+/// Latency (µs) of an input received now, if its echo stamp is usable.
+pub(crate) fn latency_now_us(inp: &Input) -> Option<f64> {
+    let now = monotonic_ns();
+    (inp.state_stamp_ns != 0 && inp.state_stamp_ns <= now)
+        .then(|| (now - inp.state_stamp_ns) as f64 * 1e-3)
+}
+
+/// Applies a received input (validated with [`Input::check`]) and returns its flags.
+pub(crate) fn apply(sim: &mut Simulator, inp: &Input) -> u32 {
+    match inp.check(sim.nu()) {
+        Ok(()) => sim.set_input(inp.values()),
+        Err(e) => {
+            tracing::warn!(seq = inp.seq, "input rejected: {e}");
+            sim.reject()
+        }
+    }
+}
+
+/// Records sample k with its input, integrates to k+1 recording the substeps.
+/// Returns `false` (and sets `stats.diverged`) if the state blew up.
+pub(crate) fn record_and_advance<W: Write>(
+    sim: &mut Simulator,
+    rec: &mut TrajectoryWriter<W>,
+    input_seq: Option<u64>,
+    flags: u32,
+    latency_us: Option<f64>,
+    stats: &mut LoopStats,
+) -> Result<bool, RunError> {
+    let k = sim.k();
+    let u = sim.input().to_vec();
+    rec.row(
+        sim.t(),
+        "sample",
+        k,
+        sim.state(),
+        Some(&u),
+        input_seq,
+        flags,
+        latency_us,
+    )?;
+    let mut io_err = None;
+    let res = sim.advance(|_, t, x| {
+        if io_err.is_none()
+            && let Err(e) = rec.row(t, "sub", k, x, Some(&u), input_seq, flags, None)
+        {
+            io_err = Some(e);
+        }
+    });
+    if let Some(e) = io_err {
+        return Err(e.into());
+    }
+    match res {
+        Ok(()) => Ok(true),
+        Err(e) => {
+            tracing::error!("{e}");
+            stats.diverged = Some(e.to_string());
+            Ok(false)
+        }
+    }
+}
+
+/// Publishes and records the final state.
+pub(crate) fn finish<L: Link, W: Write>(
+    sim: &mut Simulator,
+    link: &mut L,
+    rec: &mut TrajectoryWriter<W>,
+    buf: &mut [f64],
+) -> Result<(), RunError> {
+    let mut s = state_msg(sim, buf);
+    s.flags |= State::FLAG_FINAL;
+    rec.row(sim.t(), "sample", sim.k(), sim.state(), None, None, 0, None)?;
+    rec.flush()?;
+    link.publish(&mut s)
+}
+
+/// Runs the lockstep loop to the end (duration, signal or divergence).
+pub fn run_lockstep<L: Link, W: Write>(
+    sim: &mut Simulator,
+    link: &mut L,
+    rec: &mut TrajectoryWriter<W>,
+    cfg: &LockstepConfig,
+) -> Result<LoopStats, RunError> {
+    let n_steps = total_steps(cfg.duration_s, sim.ts());
+    let mut stats = LoopStats::default();
+    let mut buf = vec![0.0; sim.nx()];
+    loop {
+        let k = sim.k();
+        if k >= n_steps {
+            stats.end = Some(EndReason::Duration);
+            break;
+        }
+        let mut msg = state_msg(sim, &mut buf);
+        link.publish(&mut msg)?;
+        let start = Instant::now();
+        let limit = if k == 0 {
+            cfg.first_timeout
+        } else {
+            cfg.timeout
+        };
+        let deadline = start + limit;
+        let mut next_rep = start + cfg.republish;
+        let mut answer: Option<(Input, Option<f64>)> = None;
+        let mut terminate = false;
+        loop {
+            link.drain(&mut |inp: &Input| {
+                stats.inputs_received += 1;
+                let lat = latency_now_us(inp);
+                if let Some(l) = lat {
+                    stats.latency_us.push(l);
+                }
+                if inp.seq == k {
+                    if answer.is_none() {
+                        answer = Some((*inp, lat));
+                    }
+                } else if inp.seq < k {
+                    stats.stale_inputs += 1;
+                } else {
+                    tracing::warn!(seq = inp.seq, k, "input from the future ignored");
+                }
+            })?;
+            if answer.is_some() {
+                break;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                break;
+            }
+            if now >= next_rep {
+                msg.flags = 0;
+                link.publish(&mut msg)?;
+                stats.republished += 1;
+                next_rep += cfg.republish;
+            }
+            let wake_at = deadline.min(next_rep);
+            if link.wait(wake_at.saturating_duration_since(Instant::now()))? == Wake::Terminate {
+                terminate = true;
+                break;
+            }
+        }
+        if terminate {
+            stats.end = Some(EndReason::Signal);
+            break;
+        }
+        let (flags, input_seq, lat) = match answer {
+            Some((inp, lat)) => (apply(sim, &inp), Some(inp.seq), lat),
+            None => {
+                tracing::warn!(k, "no input for state {k} within {limit:?}; holding");
+                (sim.miss(), None, None)
+            }
+        };
+        if !record_and_advance(sim, rec, input_seq, flags, lat, &mut stats)? {
+            stats.end = Some(EndReason::Diverged);
+            break;
+        }
+    }
+    finish(sim, link, rec, &mut buf)?;
+    Ok(stats)
+}
