@@ -1,0 +1,331 @@
+//! The QP against an independent dense (condensed) formulation, update-equals-rebuild,
+//! fixed sparsity, Theorem 1 of the paper, the deadline and the safe stop.
+
+mod util;
+
+use std::time::Duration;
+
+use common::msg::Obstacle;
+use controller::qp::{ClarabelOptions, ClarabelQp, QpSolver};
+use controller::{Controller, Status};
+use nalgebra::{DMatrix, DVector};
+
+/// Two decoupled double integrators, y = positions, |u| ≤ 1, |p| ≤ 1.
+const DI2: &str = r#"
+[run]
+duration_s = 40.0
+[plant]
+model = "linear"
+x0 = [0.0, 0.0, 0.0, 0.0]
+substeps = 10
+[plant.linear]
+a = [[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
+b = [[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]
+c = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]
+time = "continuous"
+u_min = [-1.0, -1.0]
+u_max = [1.0, 1.0]
+[controller]
+ts = 0.2
+horizon = 15
+q = [1.0, 2.0, 0.5, 0.5]
+r = [0.1, 0.2]
+kappa = [100.0, 50.0]
+lambda = 0.99
+x_min = [-1.0, -1.0, -2.0, -2.0]
+x_max = [1.0, 1.0, 2.0, 2.0]
+target = [0.5, -0.5]
+"#;
+
+/// Independent dense formulation: w = [u(0..N); θ], x(k) = A^k x0 + Σ A^{k−1−j} B u(j);
+/// min Σ‖x(k) − M_xθ‖²_Q + ‖u(k) − M_uθ‖²_R + ‖M_yθ + y_eq − y_t‖²_κ s.t. x(N) = M_xθ,
+/// solved through its KKT system (no inequality is active in the test case).
+fn dense_solution(ctl: &Controller, x0: &[f64], yt: &[f64]) -> DVector<f64> {
+    let d = ctl.design();
+    let (nx, nu, nth, n) = (d.nx, d.nu, d.ntheta, d.horizon);
+    let nw = n * nu + nth;
+    let x0 = DVector::from_column_slice(x0) - &d.x_eq;
+    // state k as affine map of w: x(k) = S_k w + s_k
+    let mut s_mats = vec![DMatrix::<f64>::zeros(nx, nw)];
+    let mut s_vecs = vec![x0.clone()];
+    for k in 0..n {
+        let mut sm = &d.a * &s_mats[k];
+        let mut bu = DMatrix::zeros(nx, nw);
+        bu.view_mut((0, k * nu), (nx, nu)).copy_from(&d.b);
+        sm += bu;
+        s_vecs.push(&d.a * &s_vecs[k]);
+        s_mats.push(sm);
+    }
+    let mut h = DMatrix::<f64>::zeros(nw, nw);
+    let mut f = DVector::<f64>::zeros(nw);
+    let mut theta_sel = DMatrix::zeros(nth, nw);
+    theta_sel
+        .view_mut((0, n * nu), (nth, nth))
+        .copy_from(&DMatrix::identity(nth, nth));
+    let mx = &d.m_x * &theta_sel;
+    let mu = &d.m_u * &theta_sel;
+    for k in 0..n {
+        let ex = &s_mats[k] - &mx; // x(k) − x_a = ex w + s_k
+        h += ex.transpose() * &d.q * &ex;
+        f += ex.transpose() * &d.q * &s_vecs[k];
+        let mut su = DMatrix::zeros(nu, nw);
+        su.view_mut((0, k * nu), (nu, nu))
+            .copy_from(&DMatrix::identity(nu, nu));
+        let eu = su - &mu;
+        h += eu.transpose() * &d.r * &eu;
+    }
+    let my = &d.m_y * &theta_sel;
+    let off = &d.y_eq - DVector::from_column_slice(yt);
+    h += my.transpose() * &d.kappa * &my;
+    f += my.transpose() * &d.kappa * &off;
+    // equality x(N) − M_xθ = 0: G w = −s_N
+    let g = &s_mats[n] - &mx;
+    let mut kkt = DMatrix::zeros(nw + nx, nw + nx);
+    kkt.view_mut((0, 0), (nw, nw)).copy_from(&(&h * 2.0));
+    kkt.view_mut((0, nw), (nw, nx)).copy_from(&g.transpose());
+    kkt.view_mut((nw, 0), (nx, nw)).copy_from(&g);
+    let mut rhs = DVector::zeros(nw + nx);
+    rhs.rows_mut(0, nw).copy_from(&(-&f * 2.0));
+    rhs.rows_mut(nw, nx).copy_from(&(-&s_vecs[n]));
+    let sol = kkt.lu().solve(&rhs).expect("KKT solvable");
+    sol.rows(0, nw).into_owned()
+}
+
+#[test]
+fn qp_matches_dense_condensed_formulation() {
+    let s = util::parse(DI2);
+    let mut ctl = Controller::from_scenario(&s).unwrap();
+    let x0 = [0.1, -0.05, 0.0, 0.05];
+    let yt = [0.3, 0.2];
+    let plan = ctl.solve_single_qp(&x0, &yt).expect("QP solves");
+    let w = dense_solution(&ctl, &x0, &yt);
+    let d = ctl.design();
+    let n = d.horizon * d.nu;
+    let mut err: f64 = 0.0;
+    for i in 0..n {
+        err = err.max((plan.u[i] - w[i]).abs());
+    }
+    for t in 0..d.ntheta {
+        err = err.max((plan.theta[t] - w[n + t]).abs());
+    }
+    let umax = w.rows(0, n).amax();
+    eprintln!("dense vs sparse: max |Δ| = {err:.2e} (max |u| = {umax:.3})");
+    assert!(umax < 0.9, "test case must keep the input bounds inactive");
+    assert!(err < 1e-6, "max difference {err}");
+    // The exact-penalty terminal slack is inactive: x(N) = x_a.
+    let c = ctl.cost_of(&plan);
+    assert!(!c.slack_active && c.soft < 1e-4, "{c:?}");
+}
+
+fn uav_or_skip() -> Option<common::scenario::Scenario> {
+    let s = util::load("uav_cluttered.toml");
+    plant_sim::model::build_model(&s.plant, true)
+        .ok()
+        .map(|_| s)
+}
+
+#[test]
+fn update_equals_rebuild_and_pattern_is_fixed() {
+    let mut cases = vec![util::load("ball_plate_t1.toml")];
+    if let Some(s) = uav_or_skip() {
+        cases.push(s);
+    }
+    for s in cases {
+        let mut ctl = Controller::from_scenario(&s).unwrap();
+        let a0 = ctl.problem().qp.a.clone();
+        let p0 = ctl.problem().qp.p.clone();
+        let mut x = s.plant.x0.clone();
+        let nx = x.len();
+        let ny = ctl.ny();
+        let obstacle_sets: Vec<Vec<Obstacle>> = vec![
+            vec![],
+            vec![Obstacle::sphere([-16.0, -11.5, 0.5], 2.0)],
+            (0..10)
+                .map(|i| Obstacle::sphere([-16.0 + 0.3 * i as f64, -11.0, 1.0], 2.0))
+                .collect(),
+            vec![Obstacle::oriented_box(
+                [-15.0, -12.0, 1.0],
+                [0.5, 0.5, 0.5],
+                [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            )],
+        ];
+        let target = s.controller.target.clone();
+        let opt = ClarabelOptions {
+            tol: s.controller.solver.qp_tol,
+            max_iter: 200,
+        };
+        for (k, obs) in obstacle_sets.iter().enumerate() {
+            let out = ctl.step(&x, obs, &target, Duration::from_secs(10)).clone();
+            assert_ne!(out.status, Status::SafeStop);
+            let qp = &ctl.problem().qp;
+            assert_eq!(qp.a.colptr, a0.colptr, "A pattern changed");
+            assert_eq!(qp.a.rowval, a0.rowval, "A pattern changed");
+            assert_eq!(qp.p, p0, "P changed");
+            // Rebuild a fresh solver from the current data and compare.
+            let mut fresh = ClarabelQp::new(qp, opt).unwrap();
+            let r = fresh.solve(None);
+            assert!(r.status.converged());
+            let zf = fresh.solution().to_vec();
+            let zp = ctl.last_qp_solution().to_vec();
+            let (of, op) = (qp.objective(&zf), qp.objective(&zp));
+            let rel = (of - op).abs() / of.abs().max(1.0);
+            // Compare the decisions (u, θ): slack variables with zero cost may be non-unique.
+            let lay = &qp.layout;
+            let mut idx: Vec<usize> = (0..lay.horizon)
+                .flat_map(|k| lay.u(k)..lay.u(k) + lay.nu)
+                .collect();
+            idx.extend(lay.theta_off..lay.theta_off + lay.ntheta);
+            let scale = idx.iter().fold(1.0f64, |m, &i| m.max(zf[i].abs()));
+            let dz = idx
+                .iter()
+                .fold(0.0f64, |m, &i| m.max((zf[i] - zp[i]).abs()))
+                / scale;
+            eprintln!(
+                "{} set {k}: objective rel diff {rel:.2e}, max |Δ(u,θ)|/max|(u,θ)| {dz:.2e}, violation {:.1e}/{:.1e}",
+                s.name(),
+                qp.violation(&zf),
+                qp.violation(&zp)
+            );
+            assert!(rel < 1e-5 && dz < 1e-4);
+            // advance with the linear prediction, good enough to change the data
+            let d = ctl.design();
+            let mut xn = vec![0.0; nx];
+            for i in 0..nx {
+                let mut v = d.x_eq[i];
+                for j in 0..nx {
+                    v += d.a[(i, j)] * (x[j] - d.x_eq[j]);
+                }
+                for j in 0..d.nu {
+                    v += d.b[(i, j)] * (out.u[j] - d.u_eq[j]);
+                }
+                xn[i] = v;
+            }
+            x = xn;
+            assert_eq!(out.y_a.len(), ny);
+        }
+    }
+}
+
+fn closed_loop(
+    s: &common::scenario::Scenario,
+    target: &[f64],
+    steps: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
+    let mut ctl = Controller::from_scenario(s).unwrap();
+    let mut x = s.plant.x0.clone();
+    let sub = s.plant.substeps as usize;
+    let ts = s.controller.ts;
+    let mut ya = vec![];
+    for _ in 0..steps {
+        let out = ctl.step(&x, &[], target, Duration::from_secs(10)).clone();
+        assert!(out.cost <= out.cost_candidate);
+        ya = out.y_a.clone();
+        for _ in 0..sub {
+            util::rk4(plant.as_ref(), &mut x, &out.u, ts / sub as f64);
+        }
+    }
+    (x, ya)
+}
+
+#[test]
+fn theorem_1_reachable_and_unreachable_targets() {
+    let s = util::parse(DI2);
+    // (i) reachable: converges to y_t.
+    let (x, ya) = closed_loop(&s, &[0.5, -0.5], 150);
+    eprintln!("reachable: y = [{:.6}, {:.6}], y_a = {ya:?}", x[0], x[1]);
+    assert!((x[0] - 0.5).abs() < 1e-4 && (x[1] + 0.5).abs() < 1e-4);
+    // (ii) unreachable (outside λY): converges to argmin over the reachable set of
+    // ‖y_a − y_t‖²_κ. Steady outputs are the positions with (x_a, u_a) ∈ λZ, i.e. the box
+    // |p_i| ≤ λ·1; κ is diagonal, so the minimiser is the componentwise clamp:
+    // y* = (0.5, λ·1) = (0.5, 0.99) for y_t = (0.5, 3).
+    let (x, ya) = closed_loop(&s, &[0.5, 3.0], 200);
+    eprintln!("unreachable: y = [{:.6}, {:.6}], y_a = {ya:?}", x[0], x[1]);
+    assert!(
+        (x[0] - 0.5).abs() < 1e-4 && (x[1] - 0.99).abs() < 1e-4,
+        "{x:?}"
+    );
+    assert!((ya[1] - 0.99).abs() < 1e-6);
+}
+
+#[test]
+fn deadline_with_absurd_budget_falls_back_inside_bounds() {
+    let mut cases = vec![util::load("ball_plate_t1.toml")];
+    if let Some(s) = uav_or_skip() {
+        cases.push(s);
+    }
+    for s in cases {
+        let mut ctl = Controller::from_scenario(&s).unwrap();
+        let (lo, hi) = s.input_bounds();
+        let x = s.plant.x0.clone();
+        let target = s.controller.target.clone();
+        let check_u = |u: &[f64]| {
+            for i in 0..u.len() {
+                assert!(u[i] >= lo[i] - 1e-12 && u[i] <= hi[i] + 1e-12, "u = {u:?}");
+            }
+        };
+        // cold, 1 ns
+        let out = ctl.step(&x, &[], &target, Duration::from_nanos(1)).clone();
+        eprintln!(
+            "{}: cold 1 ns budget → {:?} in {:?}",
+            s.name(),
+            out.status,
+            out.solve_time
+        );
+        assert_eq!(out.status, Status::DeadlineFallback);
+        assert_eq!(out.qp_iters, 0);
+        check_u(&out.u);
+        // a normal step, then 1 ns again: the shifted plan (Lemma 3) is used
+        let good = ctl.step(&x, &[], &target, Duration::from_secs(10)).clone();
+        assert_ne!(good.status, Status::DeadlineFallback);
+        let plan_u1: Vec<f64> = (0..ctl.nu())
+            .map(|i| ctl.plan().u[ctl.nu() + i] + ctl.design().u_eq[i])
+            .collect();
+        let out = ctl.step(&x, &[], &target, Duration::from_nanos(1)).clone();
+        assert_eq!(out.status, Status::DeadlineFallback);
+        check_u(&out.u);
+        for i in 0..ctl.nu() {
+            assert!(
+                (out.u[i] - plan_u1[i]).abs() < 1e-12,
+                "shifted plan expected"
+            );
+        }
+        assert!(out.cost.is_finite());
+        // a budget of 30 % of one QP: the callback stops the solver mid-way
+        let out = ctl
+            .step(&x, &[], &target, good.solve_time.mul_f64(0.3))
+            .clone();
+        eprintln!(
+            "{}: 30% budget → {:?}, {} IPM iterations, {:?}",
+            s.name(),
+            out.status,
+            out.qp_iters,
+            out.solve_time
+        );
+        check_u(&out.u);
+        assert!(out.cost <= out.cost_candidate);
+    }
+}
+
+#[test]
+fn non_finite_state_gives_safe_stop_with_steady_input() {
+    let s = util::load("ball_plate_t1.toml");
+    let mut ctl = Controller::from_scenario(&s).unwrap();
+    let target = s.controller.target.clone();
+    let _ = ctl.step(&s.plant.x0, &[], &target, Duration::from_secs(1));
+    let mut x = s.plant.x0.clone();
+    x[3] = f64::NAN;
+    let out = ctl.step(&x, &[], &target, Duration::from_secs(1));
+    assert_eq!(out.status, Status::SafeStop);
+    // ball-on-plate: every steady input is zero plate acceleration
+    assert!(out.u.iter().all(|u| u.abs() < 1e-12));
+    let out = ctl.step(
+        &s.plant.x0,
+        &[],
+        &[f64::INFINITY, 0.0],
+        Duration::from_secs(1),
+    );
+    assert_eq!(out.status, Status::SafeStop);
+    let out = ctl.step(&s.plant.x0[..3], &[], &target, Duration::from_secs(1));
+    assert_eq!(out.status, Status::SafeStop);
+}
