@@ -1,0 +1,634 @@
+//! The controller service core: everything the controller process does per
+//! message, without any IPC (the `controller` binary only moves bytes).
+//!
+//! * **State** `k` → validated (dimension, finiteness, sequence not going
+//!   backwards, send stamp not in the future), then one MPC [`Controller::step`]
+//!   → an [`Input`] answering `k` plus [`Telemetry`]. A duplicate `k` (the
+//!   lockstep plant re-publishes while it waits) gets the same answer again.
+//! * **Obstacle set** → validated primitive by primitive; the newest valid set is
+//!   used. In realtime its age `k − set.seq` is counted; past
+//!   `controller.obstacle_staleness_limit` the step is a `safe_stop`.
+//! * **Set-point** → validated against ny; replaces the target. The scenario's
+//!   schedule applies by simulation time.
+//!
+//! Rejected data are counted and logged once per kind per second (throttled).
+
+use std::time::Duration;
+
+use common::msg::{
+    Input, InputStatus, MAX_OBSTACLES, MAX_OUTPUT, MessageError, Obstacle, ObstacleSet, SetPoint,
+    State, Telemetry,
+};
+use common::scenario::{RunMode, Scenario, SetpointChange};
+
+use crate::control::{Controller, Status};
+use crate::design::DesignError;
+
+/// Counters of the service, reported in telemetry and at exit.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Counters {
+    /// Steps solved (fresh states answered).
+    pub steps: u64,
+    /// Duplicate states answered again.
+    pub duplicates: u64,
+    /// States rejected (NaN/inf, wrong dimension, sequence backwards, stamp in the future).
+    pub rejected_states: u64,
+    /// Obstacle sets rejected.
+    pub rejected_obstacles: u64,
+    /// Set-points rejected.
+    pub rejected_setpoints: u64,
+    /// Steps that used a stale obstacle set.
+    pub stale_steps: u64,
+    /// Steps whose obstacle set did not arrive in time (lockstep).
+    pub missing_obstacles: u64,
+    /// Steps with status `optimal`.
+    pub optimal: u64,
+    /// Steps with status `iteration_limit`.
+    pub iteration_limits: u64,
+    /// Steps with status `deadline_fallback`.
+    pub fallbacks: u64,
+    /// Steps with status `safe_stop`.
+    pub safe_stops: u64,
+    /// Steps where a soft-constraint slack was active.
+    pub slack_steps: u64,
+}
+
+/// Why an incoming message was rejected.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Rejection {
+    /// The message itself is malformed.
+    #[error(transparent)]
+    Message(#[from] MessageError),
+    /// The state sequence went backwards.
+    #[error("State.seq = {got} went backwards (last answered {last})")]
+    SeqBackwards {
+        /// Received.
+        got: u64,
+        /// Last answered.
+        last: u64,
+    },
+    /// The state's send stamp is later than the receiver's clock.
+    #[error("State.stamp_ns = {stamp} is {ahead_ns} ns in the future")]
+    FutureStamp {
+        /// Received stamp.
+        stamp: u64,
+        /// How far ahead of now.
+        ahead_ns: u64,
+    },
+}
+
+/// Logs a message at most once per `period_ns` per kind.
+#[derive(Debug, Default)]
+struct Throttle {
+    last_ns: [u64; 4],
+    suppressed: [u64; 4],
+}
+
+impl Throttle {
+    const PERIOD_NS: u64 = 1_000_000_000;
+    fn warn(&mut self, kind: usize, now_ns: u64, msg: &dyn std::fmt::Display) {
+        if self.last_ns[kind] == 0 || now_ns.saturating_sub(self.last_ns[kind]) >= Self::PERIOD_NS {
+            tracing::warn!(suppressed = self.suppressed[kind], "rejected: {msg}");
+            self.last_ns[kind] = now_ns.max(1);
+            self.suppressed[kind] = 0;
+        } else {
+            self.suppressed[kind] += 1;
+        }
+    }
+}
+
+/// The answer to a state. Both variants live on the stack and are moved once
+/// per step, so the size difference does not matter.
+#[derive(Debug, Clone, Copy)]
+#[allow(clippy::large_enum_variant)]
+pub enum Answer {
+    /// A new step was solved.
+    Fresh(Input, Telemetry),
+    /// The state was a duplicate of the last one answered: send this input again.
+    Duplicate(Input),
+}
+
+/// The controller service core (IPC-free).
+pub struct Runtime {
+    ctrl: Controller,
+    nx: usize,
+    ny: usize,
+    mode: RunMode,
+    has_sensor: bool,
+    ts: f64,
+    budget: Duration,
+    staleness_limit: u64,
+    target: Vec<f64>,
+    schedule: Vec<SetpointChange>,
+    next_change: usize,
+    obstacles: Vec<Obstacle>,
+    obstacles_seq: Option<u64>,
+    last: Option<(u64, Input)>,
+    safe_u: Vec<f64>,
+    counters: Counters,
+    throttle: Throttle,
+    flags: u32,
+    last_stale: u64,
+}
+
+impl Runtime {
+    /// Builds the controller for a validated scenario.
+    pub fn new(s: &Scenario) -> Result<Runtime, DesignError> {
+        let ctrl = Controller::from_scenario(s)?;
+        let (nx, _, ny) = s.plant.dims();
+        Ok(Runtime {
+            nx,
+            ny,
+            mode: s.run.mode,
+            has_sensor: s.sensor.is_some(),
+            ts: s.controller.ts,
+            budget: Duration::from_secs_f64(s.controller.budget_s()),
+            staleness_limit: s.controller.obstacle_staleness_limit,
+            target: s.controller.target.clone(),
+            schedule: s.controller.schedule.clone(),
+            next_change: 0,
+            obstacles: Vec::with_capacity(MAX_OBSTACLES),
+            obstacles_seq: None,
+            last: None,
+            safe_u: s.plant.safe_input(),
+            counters: Counters::default(),
+            throttle: Throttle::default(),
+            flags: 0,
+            last_stale: 0,
+            ctrl,
+        })
+    }
+
+    /// The per-step solve budget.
+    pub fn budget(&self) -> Duration {
+        self.budget
+    }
+
+    /// Overrides the per-step solve budget.
+    pub fn set_budget(&mut self, b: Duration) {
+        self.budget = b;
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// The target in force.
+    pub fn target(&self) -> &[f64] {
+        &self.target
+    }
+
+    /// Sequence number of the newest valid obstacle set, if any.
+    pub fn obstacles_seq(&self) -> Option<u64> {
+        self.obstacles_seq
+    }
+
+    /// Whether the scenario has a sensor (so obstacle sets are expected).
+    pub fn has_sensor(&self) -> bool {
+        self.has_sensor
+    }
+
+    /// The underlying controller.
+    pub fn controller(&self) -> &Controller {
+        &self.ctrl
+    }
+
+    /// Age (in samples) of the obstacle set used at the last step.
+    pub fn last_staleness(&self) -> u64 {
+        self.last_stale
+    }
+
+    /// Takes a new set-point. Returns `false` (and counts) if it is rejected.
+    pub fn on_setpoint(&mut self, sp: &SetPoint, now_ns: u64) -> bool {
+        match sp.check(self.ny) {
+            Ok(()) => {
+                self.target.copy_from_slice(sp.values());
+                tracing::info!(target = ?self.target, "new set-point");
+                true
+            }
+            Err(e) => {
+                self.counters.rejected_setpoints += 1;
+                self.flags |= Telemetry::FLAG_REJECTED_DATA;
+                self.throttle.warn(2, now_ns, &e);
+                false
+            }
+        }
+    }
+
+    /// Takes a new obstacle set. Returns `false` (and counts) if it is rejected;
+    /// the last good set stays in use.
+    pub fn on_obstacles(&mut self, set: &ObstacleSet, now_ns: u64) -> bool {
+        if let Err(e) = set.check() {
+            self.counters.rejected_obstacles += 1;
+            self.flags |= Telemetry::FLAG_REJECTED_DATA;
+            self.throttle.warn(1, now_ns, &e);
+            return false;
+        }
+        if self.obstacles_seq.is_some_and(|s| set.seq < s) {
+            return false; // an older set arriving late: keep the newer one
+        }
+        self.obstacles.clear();
+        self.obstacles.extend_from_slice(set.valid());
+        self.obstacles_seq = Some(set.seq);
+        true
+    }
+
+    fn check_state(&self, st: &State, now_ns: u64) -> Result<(), Rejection> {
+        st.check(self.nx)?;
+        if let Some((last, _)) = self.last
+            && st.seq < last
+        {
+            return Err(Rejection::SeqBackwards { got: st.seq, last });
+        }
+        // A clock skew of more than one period between processes on one host is a fault.
+        let slack = (self.ts * 1e9) as u64 + 1_000_000;
+        if st.stamp_ns > now_ns.saturating_add(slack) {
+            return Err(Rejection::FutureStamp {
+                stamp: st.stamp_ns,
+                ahead_ns: st.stamp_ns - now_ns,
+            });
+        }
+        Ok(())
+    }
+
+    /// Answers a state. `now_ns` is the receiver's `CLOCK_MONOTONIC` (a mock
+    /// clock in tests). Returns `None` if the state is rejected (the loop then
+    /// keeps waiting; nothing stale is published).
+    pub fn on_state(&mut self, st: &State, now_ns: u64) -> Option<Answer> {
+        if let Some((last, input)) = self.last
+            && st.seq == last
+        {
+            self.counters.duplicates += 1;
+            return Some(Answer::Duplicate(input));
+        }
+        if let Err(e) = self.check_state(st, now_ns) {
+            self.counters.rejected_states += 1;
+            self.flags |= Telemetry::FLAG_REJECTED_DATA;
+            self.throttle.warn(0, now_ns, &e);
+            return None;
+        }
+        // Set-point schedule by simulation time.
+        let t = st.t_sim_ns as f64 * 1e-9;
+        while self.next_change < self.schedule.len()
+            && self.schedule[self.next_change].t_s <= t + 1e-12
+        {
+            self.target
+                .copy_from_slice(&self.schedule[self.next_change].target);
+            tracing::info!(t, target = ?self.target, "scheduled set-point");
+            self.next_change += 1;
+        }
+        let mut flags = std::mem::take(&mut self.flags);
+        let mut safe_stop = false;
+        if self.has_sensor {
+            match self.obstacles_seq {
+                Some(s) => {
+                    self.last_stale = st.seq.saturating_sub(s);
+                    if self.last_stale > 0 {
+                        self.counters.stale_steps += 1;
+                        flags |= Telemetry::FLAG_STALE_OBSTACLES;
+                        if self.mode == RunMode::Lockstep {
+                            self.counters.missing_obstacles += 1;
+                        }
+                    }
+                    if self.last_stale > self.staleness_limit {
+                        safe_stop = true;
+                    }
+                }
+                None => {
+                    // Nothing sensed yet: the first steps of a run may not have a set.
+                    self.last_stale = st.seq + 1;
+                    flags |= Telemetry::FLAG_STALE_OBSTACLES;
+                    self.counters.stale_steps += 1;
+                    if st.seq + 1 > self.staleness_limit {
+                        safe_stop = true;
+                    }
+                }
+            }
+        }
+        let mut tel = Telemetry {
+            seq: st.seq,
+            ny: self.ny.min(MAX_OUTPUT) as u32,
+            ..Default::default()
+        };
+        tel.target[..self.ny].copy_from_slice(&self.target);
+        let input = if safe_stop {
+            self.counters.safe_stops += 1;
+            tel.status = InputStatus::SafeStop as u32;
+            tel.flags = flags;
+            Input::new(st.seq, &self.safe_u, InputStatus::SafeStop)
+        } else {
+            let out = self
+                .ctrl
+                .step(st.values(), &self.obstacles, &self.target, self.budget);
+            let status: InputStatus = out.status.into();
+            match out.status {
+                Status::Optimal => self.counters.optimal += 1,
+                Status::IterationLimit => self.counters.iteration_limits += 1,
+                Status::DeadlineFallback => self.counters.fallbacks += 1,
+                Status::SafeStop => self.counters.safe_stops += 1,
+            }
+            if out.slack_active {
+                self.counters.slack_steps += 1;
+                flags |= Telemetry::FLAG_SLACK;
+            }
+            if out.u_a.iter().all(|v| v.is_finite()) && out.status != Status::SafeStop {
+                self.safe_u.copy_from_slice(&out.u_a);
+            }
+            tel.status = status as u32;
+            tel.solve_ns = out.solve_time.as_nanos() as u64;
+            tel.sqp_iters = out.sqp_iters;
+            tel.qp_iters = out.qp_iters;
+            tel.n_obstacles = out.n_regions;
+            tel.flags = flags;
+            tel.cost = out.cost;
+            tel.cost_stage = out.cost_stage;
+            tel.cost_offset = out.cost_offset;
+            tel.cost_avoid = out.cost_avoid;
+            let n = out.y_a.len().min(MAX_OUTPUT);
+            tel.y_a[..n].copy_from_slice(&out.y_a[..n]);
+            let mut m = Input::new(st.seq, &out.u, status);
+            m.solve_ns = tel.solve_ns;
+            m
+        };
+        let mut input = input;
+        input.state_stamp_ns = st.stamp_ns;
+        self.counters.steps += 1;
+        self.last = Some((st.seq, input));
+        Some(Answer::Fresh(input, tel))
+    }
+}
+
+/// Writes `controller.csv`: one row per fresh step.
+pub struct Recorder<W: std::io::Write> {
+    w: W,
+    ny: usize,
+    nu: usize,
+    rows: u64,
+}
+
+impl<W: std::io::Write> Recorder<W> {
+    /// Writes the header.
+    pub fn new(mut w: W, ny: usize, nu: usize) -> std::io::Result<Self> {
+        write!(
+            w,
+            "seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,cost_offset,cost_avoid"
+        )?;
+        for i in 0..ny {
+            write!(w, ",y_a{i}")?;
+        }
+        for i in 0..ny {
+            write!(w, ",target{i}")?;
+        }
+        for i in 0..nu {
+            write!(w, ",u{i}")?;
+        }
+        writeln!(w)?;
+        Ok(Recorder { w, ny, nu, rows: 0 })
+    }
+
+    /// Appends one step; flushes every 100 rows so a crash loses little.
+    pub fn record(
+        &mut self,
+        t: f64,
+        stale: u64,
+        input: &Input,
+        tel: &Telemetry,
+    ) -> std::io::Result<()> {
+        let status = InputStatus::from_u32(tel.status).map_or("unknown", InputStatus::name);
+        write!(
+            self.w,
+            "{},{:.6},{},{},{},{:.1},{},{},{},{:.9e},{:.9e},{:.9e},{:.9e}",
+            tel.seq,
+            t,
+            status,
+            tel.sqp_iters,
+            tel.qp_iters,
+            tel.solve_ns as f64 * 1e-3,
+            tel.n_obstacles,
+            tel.flags,
+            stale,
+            tel.cost,
+            tel.cost_stage,
+            tel.cost_offset,
+            tel.cost_avoid
+        )?;
+        for i in 0..self.ny {
+            write!(self.w, ",{:.9}", tel.y_a[i])?;
+        }
+        for i in 0..self.ny {
+            write!(self.w, ",{:.9}", tel.target[i])?;
+        }
+        for i in 0..self.nu {
+            write!(self.w, ",{:.9}", input.u[i])?;
+        }
+        writeln!(self.w)?;
+        self.rows += 1;
+        if self.rows.is_multiple_of(100) {
+            self.w.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Flushes the writer.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.w.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn scenario(name: &str, edit: impl Fn(String) -> String) -> Scenario {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+        let path = dir.join(name);
+        let text = edit(std::fs::read_to_string(&path).unwrap());
+        let mut s = Scenario::parse(&text, &path).unwrap();
+        s.validate().unwrap();
+        s
+    }
+
+    fn state(seq: u64, x: &[f64], ts: f64, now: u64) -> State {
+        let mut st = State::new(seq, (seq as f64 * ts * 1e9) as u64, x);
+        st.stamp_ns = now;
+        st
+    }
+
+    const NOW: u64 = 1_000_000_000_000;
+
+    #[test]
+    fn bad_states_are_rejected_and_counted() {
+        let s = scenario("ball_plate_t1.toml", |t| t);
+        let mut rt = Runtime::new(&s).unwrap();
+        rt.set_budget(Duration::from_secs(5));
+        let x0 = s.plant.x0.clone();
+        let Some(Answer::Fresh(first, _)) = rt.on_state(&state(0, &x0, 0.25, NOW), NOW) else {
+            panic!("first state must be answered")
+        };
+        assert_eq!(first.seq, 0);
+        // NaN, ±inf, wrong dimension, backwards, future stamp.
+        let mut bad = x0.clone();
+        bad[3] = f64::NAN;
+        assert!(rt.on_state(&state(1, &bad, 0.25, NOW), NOW).is_none());
+        bad[3] = f64::INFINITY;
+        assert!(rt.on_state(&state(1, &bad, 0.25, NOW), NOW).is_none());
+        assert!(rt.on_state(&state(1, &x0[..6], 0.25, NOW), NOW).is_none());
+        let future = NOW + 10_000_000_000;
+        assert!(rt.on_state(&state(1, &x0, 0.25, future), NOW).is_none());
+        assert_eq!(rt.counters().rejected_states, 4);
+        // A duplicate of the answered state gets the same answer.
+        match rt.on_state(&state(0, &x0, 0.25, NOW), NOW) {
+            Some(Answer::Duplicate(i)) => assert_eq!(i.u, first.u),
+            other => panic!("expected duplicate, got {other:?}"),
+        }
+        // The loop continues with good data; then a sequence going backwards is rejected.
+        assert!(matches!(
+            rt.on_state(&state(2, &x0, 0.25, NOW), NOW),
+            Some(Answer::Fresh(..))
+        ));
+        assert!(rt.on_state(&state(1, &x0, 0.25, NOW), NOW).is_none());
+        assert_eq!(rt.counters().rejected_states, 5);
+        assert_eq!(rt.counters().steps, 2);
+    }
+
+    #[test]
+    fn setpoints_validated_and_schedule_applied() {
+        let s = scenario("ball_plate_t1.toml", |t| {
+            t.replace(
+                "target = [-0.85, 0.60]",
+                "target = [-0.85, 0.60]\nschedule = [{ t_s = 0.5, target = [0.1, 0.2] }]",
+            )
+        });
+        let mut rt = Runtime::new(&s).unwrap();
+        assert!(!rt.on_setpoint(&SetPoint::new(&[1.0]), NOW));
+        assert!(!rt.on_setpoint(&SetPoint::new(&[f64::NAN, 0.0]), NOW));
+        assert_eq!(rt.counters().rejected_setpoints, 2);
+        assert_eq!(rt.target(), &[-0.85, 0.60]);
+        assert!(rt.on_setpoint(&SetPoint::new(&[0.3, -0.1]), NOW));
+        assert_eq!(rt.target(), &[0.3, -0.1]);
+        let x0 = s.plant.x0.clone();
+        rt.on_state(&state(1, &x0, 0.25, NOW), NOW);
+        assert_eq!(rt.target(), &[0.3, -0.1]);
+        let Some(Answer::Fresh(_, tel)) = rt.on_state(&state(2, &x0, 0.25, NOW), NOW) else {
+            panic!()
+        };
+        assert_eq!(
+            rt.target(),
+            &[0.1, 0.2],
+            "schedule entry at 0.5 s applies at k=2"
+        );
+        assert_eq!(&tel.target[..2], &[0.1, 0.2]);
+    }
+
+    #[test]
+    fn bad_obstacles_rejected_and_staleness_leads_to_safe_stop() {
+        let s = scenario("uav_cluttered.toml", |t| {
+            t.replace("horizon = 50", "horizon = 10")
+                .replace(
+                    "[controller.avoidance]",
+                    "obstacle_staleness_limit = 3\n\n[controller.avoidance]",
+                )
+        });
+        let mut rt = Runtime::new(&s).unwrap();
+        rt.set_budget(Duration::from_secs(5));
+        let mut set = ObstacleSet {
+            seq: 0,
+            count: 1,
+            ..Default::default()
+        };
+        set.items[0] = Obstacle::sphere([-15.0, -12.0, 1.0], 2.0);
+        assert!(rt.on_obstacles(&set, NOW));
+        let mut bad = set;
+        bad.seq = 1;
+        bad.items[0].radius = -1.0;
+        assert!(!rt.on_obstacles(&bad, NOW));
+        bad.items[0] = Obstacle::sphere([f64::NAN, 0.0, 0.0], 1.0);
+        assert!(!rt.on_obstacles(&bad, NOW));
+        bad.count = 99;
+        assert!(!rt.on_obstacles(&bad, NOW));
+        assert_eq!(rt.counters().rejected_obstacles, 3);
+        assert_eq!(
+            rt.obstacles_seq(),
+            Some(0),
+            "the last good set stays in use"
+        );
+        let x0 = s.plant.x0.clone();
+        let mut statuses = Vec::new();
+        for k in 0..6 {
+            match rt.on_state(&state(k, &x0, 0.01, NOW), NOW) {
+                Some(Answer::Fresh(i, tel)) => {
+                    let st = InputStatus::from_u32(i.status).unwrap();
+                    if st != InputStatus::SafeStop {
+                        assert_eq!(tel.n_obstacles, 1, "the sensed sphere is used (k={k})");
+                    }
+                    statuses.push(st);
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+        // Stale by 0..=3 → still controlling; by 4, 5 → safe_stop (limit 3).
+        assert!(
+            statuses[..4].iter().all(|s| *s != InputStatus::SafeStop),
+            "{statuses:?}"
+        );
+        assert!(
+            statuses[4..].iter().all(|s| *s == InputStatus::SafeStop),
+            "{statuses:?}"
+        );
+        assert_eq!(rt.counters().safe_stops, 2);
+    }
+
+    /// Same inputs and the same (mock) clock give bit-identical answers.
+    #[test]
+    fn deterministic_under_mock_clock() {
+        let s = scenario("ball_plate_t1.toml", |t| t);
+        let run = || {
+            let mut rt = Runtime::new(&s).unwrap();
+            rt.set_budget(Duration::from_secs(10));
+            let mut x = s.plant.x0.clone();
+            let mut us = Vec::new();
+            for k in 0..12u64 {
+                let now = NOW + k * 250_000_000;
+                let Some(Answer::Fresh(i, _)) = rt.on_state(&state(k, &x, 0.25, now), now) else {
+                    panic!()
+                };
+                us.push(i.u);
+                // A crude deterministic plant: integrate the input into the plate rates.
+                x[6] += 0.25 * i.u[0];
+                x[7] += 0.25 * i.u[1];
+                x[2] += 0.25 * x[6];
+                x[3] += 0.25 * x[7];
+            }
+            us
+        };
+        assert_eq!(run(), run());
+    }
+
+    #[test]
+    fn recorder_writes_header_and_rows() {
+        let mut buf = Vec::new();
+        {
+            let mut r = Recorder::new(&mut buf, 2, 2).unwrap();
+            let tel = Telemetry {
+                seq: 3,
+                ny: 2,
+                ..Default::default()
+            };
+            let i = Input::new(3, &[0.1, -0.2], InputStatus::Optimal);
+            r.record(0.75, 0, &i, &tel).unwrap();
+            r.flush().unwrap();
+        }
+        let text = String::from_utf8(buf).unwrap();
+        let mut lines = text.lines();
+        let h = lines.next().unwrap();
+        assert!(
+            h.starts_with("seq,t,status") && h.ends_with("y_a0,y_a1,target0,target1,u0,u1"),
+            "{h}"
+        );
+        let row = lines.next().unwrap();
+        assert!(row.starts_with("3,0.750000,optimal,"), "{row}");
+        assert_eq!(row.split(',').count(), h.split(',').count());
+    }
+}
