@@ -82,6 +82,7 @@ pub mod design;
 pub mod penalty;
 pub mod problem;
 pub mod qp;
+pub mod runtime;
 
 pub use control::{Controller, DesignReport, Status, StepOutcome, check_scenario};
 pub use design::DesignError;
