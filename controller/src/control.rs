@@ -160,6 +160,7 @@ pub struct Controller {
     sensed: Vec<Option<KeepOut>>,
     order: Vec<(f64, usize)>,
     dx0: Vec<f64>,
+    inject: Option<Plan>,
     qp_est: Duration,
     out: StepOutcome,
 }
@@ -223,6 +224,7 @@ impl Controller {
         let cap = pb.max_sensed;
         Controller {
             dx0: vec![0.0; d.nx],
+            inject: None,
             mx_pinv,
             prev: z.clone(),
             has_prev: false,
@@ -360,6 +362,12 @@ impl Controller {
         let d = &self.pb.design;
         let (nx, nu, nth, n) = (d.nx, d.nu, d.ntheta, d.horizon);
         let cand = &mut self.cand;
+        if let Some(p) = self.inject.take() {
+            cand.clone_from(&p);
+            cand.x[..nx].copy_from_slice(&self.dx0);
+            self.pb.simulate(cand);
+            return;
+        }
         cand.x[..nx].copy_from_slice(&self.dx0);
         if self.has_prev {
             cand.theta.copy_from_slice(&self.prev.theta);
@@ -612,6 +620,27 @@ impl Controller {
         self.out.last_qp = last_qp;
         self.out.solve_time = t0.elapsed();
         &self.out
+    }
+
+    /// Like [`Controller::step`], but starts the SQP loop from `start` (deviation
+    /// coordinates; its states are re-simulated from `x`) instead of the shifted
+    /// plan. Used for multi-start reference solves.
+    pub fn step_from(
+        &mut self,
+        start: &Plan,
+        x: &[f64],
+        sensed: &[Obstacle],
+        target: &[f64],
+        budget: Duration,
+    ) -> &StepOutcome {
+        self.inject = Some(start.clone());
+        self.step(x, sensed, target, budget)
+    }
+
+    /// Sets the SQP iteration limit and tolerance (e.g. for long reference solves).
+    pub fn set_sqp_limits(&mut self, max_iters: u32, tol: f64) {
+        self.max_sqp = max_iters.max(1);
+        self.sqp_tol = tol;
     }
 
     /// Test hook: one QP about the warm-start candidate at state `x`, target

@@ -91,3 +91,123 @@ fn t1_zoh_converges_and_stays_on_plate() {
     assert!(r.monotone_ok);
     assert!(r.statuses.iter().all(|s| *s != Status::SafeStop));
 }
+
+/// g2 of the paper with the safety level γ = 0.15: y'E2y − 1 + 0.15.
+fn g2(y: &[f64]) -> f64 {
+    util::plate_level(y).1 - 1.0 + 0.15
+}
+
+#[test]
+fn t2_unreachable_settles_on_safety_boundary_of_y2() {
+    let r = run("ball_plate_t2.toml", Discretization::Zoh, 15.0);
+    let err = (r.final_err[0].powi(2) + r.final_err[1].powi(2)).sqrt();
+    eprintln!(
+        "t2 zoh: final error {:?} (|e| = {err:.4}), y_a {:?}, g2(y_a) = {:.2e}, min plate margin {:.4}, slack steps {}",
+        r.final_err,
+        r.y_a,
+        g2(&r.y_a),
+        r.min_margin,
+        r.slack_steps
+    );
+    assert!(err > 0.05, "error must settle at a positive value");
+    // y_a sits on the safety boundary {g2 = 0} of Y2 (the penalty lets it in by O(κ/μ)).
+    assert!(g2(&r.y_a).abs() < 5e-3, "g2(y_a) = {}", g2(&r.y_a));
+    // settled: the last 2 s of outputs move by less than 1e-3
+    let tail = &r.ys[r.ys.len() - 8..];
+    let spread = tail.iter().fold(0.0f64, |m, y| {
+        m.max((y[0] - tail[0][0]).abs())
+            .max((y[1] - tail[0][1]).abs())
+    });
+    assert!(spread < 1e-3, "not settled: {spread}");
+    assert!(
+        r.min_margin > 0.0,
+        "ball left Y1 ∪ Y2: margin {}",
+        r.min_margin
+    );
+    assert!(r.monotone_ok);
+}
+
+#[test]
+fn euler_report() {
+    // The paper's Euler model against the RK4 plant: reported, not asserted beyond sanity.
+    for name in ["ball_plate_t1.toml", "ball_plate_t2.toml"] {
+        let z = run(name, Discretization::Zoh, 15.0);
+        let e = run(name, Discretization::Euler, 15.0);
+        let sat = |r: &Run| r.statuses.len();
+        eprintln!(
+            "{name}: zoh final error {:?}, min plate margin {:.4} | euler final error {:?}, min plate margin {:.4}, slack steps zoh {} / euler {} (of {})",
+            z.final_err,
+            z.min_margin,
+            e.final_err,
+            e.min_margin,
+            z.slack_steps,
+            e.slack_steps,
+            sat(&e)
+        );
+        assert!(e.monotone_ok && z.monotone_ok);
+    }
+}
+
+#[test]
+fn near_optimal_against_multistart_long_solves() {
+    use rand::{Rng, SeedableRng};
+    let s = util::load("ball_plate_t1.toml");
+    let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
+    let mut ctl = Controller::from_scenario(&s).unwrap();
+    let mut refc = Controller::from_scenario(&s).unwrap();
+    refc.set_sqp_limits(100, 1e-12);
+    let ts = s.controller.ts;
+    let sub = s.plant.substeps as usize;
+    let target = s.controller.target.clone();
+    let mut x = s.plant.x0.clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let d = ctl.design().clone();
+    let mut worst: f64 = 0.0;
+    let mut checked = 0;
+    // 20 states of the transient (0–10 s); after that V_N < 1e-2 and the QP tolerance
+    // (1e-6) dominates any relative comparison.
+    for k in 0..40 {
+        let out = ctl.step(&x, &[], &target, Duration::from_secs(10)).clone();
+        if k % 2 == 0 && checked < 20 {
+            checked += 1;
+            let mut best = f64::INFINITY;
+            let mut starts = vec![ctl.plan().clone(), ctl.candidate().clone()];
+            for _ in 0..12 {
+                let mut p = ctl.plan().clone();
+                let py: f64 = rng.gen_range(-1.0..1.0);
+                let px: f64 = rng.gen_range(-0.4..0.4);
+                for t in 0..d.ntheta {
+                    p.theta[t] = 0.0;
+                }
+                // θ from a random steady position on the plate
+                let want = nalgebra::DVector::from_vec(vec![px, py]);
+                let th = d.m_y.clone().pseudo_inverse(1e-12).unwrap() * want;
+                p.theta.copy_from_slice(th.as_slice());
+                for v in p.u.iter_mut() {
+                    *v = rng.gen_range(-0.2..0.2);
+                }
+                starts.push(p);
+            }
+            for st in &starts {
+                refc.reset();
+                let r = refc.step_from(st, &x, &[], &target, Duration::from_secs(10));
+                best = best.min(r.cost);
+            }
+            let gap = (out.cost - best) / best.abs().max(1e-9);
+            worst = worst.max(gap);
+            eprintln!(
+                "step {k}: controller V_N {:.6e}, best multi-start {:.6e}, gap {:.3e}",
+                out.cost, best, gap
+            );
+        }
+        for _ in 0..sub {
+            util::rk4(plant.as_ref(), &mut x, &out.u, ts / sub as f64);
+        }
+    }
+    eprintln!("worst relative gap over {checked} states: {worst:.3e}");
+    assert_eq!(checked, 20);
+    assert!(
+        worst <= 5e-3,
+        "controller cost {worst} above the best multi-start solve"
+    );
+}
