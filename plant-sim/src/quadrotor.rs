@@ -22,8 +22,8 @@
 //!
 //! Writing h₁ = R e₃ T − m g e₃ + F_w − m R(ω × (ω × r_G)) and
 //! h₂ = τ_O − ω × I_O ω, the first equation gives ξ̈ = h₁/m + R(r_G × α); substituting
-//! into the second, (I_O + m[r_G]×[r_G]×) α = h₂ − r_G × Rᵀh₁, and since
-//! [r]×[r]× = r rᵀ − |r|² I the bracket is exactly I_G, so
+//! into the second, (I_O + m S(r_G)²) α = h₂ − r_G × Rᵀh₁ (S(r) the cross-product
+//! matrix, S(r) v = r × v), and since S(r)² = r rᵀ − |r|² I the bracket is exactly I_G, so
 //! α = I_G⁻¹ (h₂ − r_G × Rᵀ h₁) — no 6×6 solve is needed.
 //! Finally η̈ = W⁻¹(α − Ẇ η̇) with
 //! W = [[1, 0, −sθ], [0, cφ, sφcθ], [0, −sφ, cφcθ]] (singular at θ = ±π/2).
