@@ -304,8 +304,10 @@ impl SynchronousMultiplexing for TimerFd {}
 
 /// Runs the lidar process until a FINAL state or SIGINT/SIGTERM; writes the records.
 pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunSummary> {
-    let mut responder = Responder::new(scenario, &opts.out_dir)?;
+    // The node first: it installs the SIGINT/SIGTERM handlers, so once `obstacles.csv`
+    // exists a termination request is always handled cleanly.
     let node = create_node(&opts.node_name)?;
+    let mut responder = Responder::new(scenario, &opts.out_dir)?;
     let states = Receiver::<StateTopic>::open(&node, &opts.prefix)?;
     let obstacles = Sender::<ObstacleTopic>::open(&node, &opts.prefix)?;
     let waitset = WaitSetBuilder::new()
@@ -426,5 +428,46 @@ fn on_states(
     match err {
         Some(e) => Err(e),
         None => Ok(fin),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn responder_rejects_bad_states_and_caches_duplicates() {
+        let sc = Scenario::load(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/uav_cluttered.toml"),
+        )
+        .expect("scenario");
+        let out = std::env::temp_dir().join(format!("lidar-responder-{}", std::process::id()));
+        let mut r = Responder::new(&sc, &out).expect("responder");
+        let mut x = sc.plant.x0.clone();
+        x[0] = -8.06;
+        x[1] = -7.0;
+        x[2] = 3.75; // 1.06 m from towerA
+        let a = r.answer(&State::new(4, 0, &x)).expect("answered");
+        assert_eq!((a.seq, a.count), (4, 1));
+        let b = r.answer(&State::new(4, 0, &x)).expect("duplicate answered");
+        assert_eq!(a.valid(), b.valid());
+        x[1] = f64::NAN;
+        assert!(r.answer(&State::new(5, 0, &x)).is_none());
+        assert!(r.answer(&State::new(6, 0, &x[..2])).is_none());
+        let s = r.finish(&out).expect("summary");
+        assert_eq!(
+            (s.scans, s.duplicates, s.rejected_states, s.published),
+            (1, 1, 2, 2)
+        );
+        let csv = std::fs::read_to_string(out.join("obstacles.csv")).expect("csv");
+        assert_eq!(csv.lines().count(), 2);
+    }
+
+    #[test]
+    fn percentiles_nearest_rank() {
+        let mut v: Vec<f64> = (1..=100).rev().map(f64::from).collect();
+        let p = percentiles(&mut v);
+        assert_eq!((p.p50_us, p.p99_us, p.max_us), (51.0, 99.0, 100.0));
+        assert_eq!(percentiles(&mut []), ScanTimes::default());
     }
 }
