@@ -192,3 +192,99 @@ fn ctypes_mirror_matches() {
         }
     }
 }
+
+mod fuzz {
+    //! Property test: the parser and validator never panic on generated
+    //! scenario files, and every validation error names a field.
+    use super::*;
+    use proptest::prelude::*;
+
+    fn base_lines() -> Vec<String> {
+        let mut v = Vec::new();
+        for name in ["ball_plate_t1", "uav_cluttered"] {
+            let t = std::fs::read_to_string(repo().join("scenarios").join(format!("{name}.toml")))
+                .unwrap();
+            v.push(t);
+        }
+        v
+    }
+
+    fn value_strategy() -> impl Strategy<Value = String> {
+        prop_oneof![
+            any::<f64>().prop_map(|x| format!("{x:?}")),
+            Just("nan".to_string()),
+            Just("inf".to_string()),
+            Just("-inf".to_string()),
+            (-5i64..5).prop_map(|x| x.to_string()),
+            Just("0".to_string()),
+            Just("-1.0".to_string()),
+            Just("\"zoh\"".to_string()),
+            Just("\"bogus\"".to_string()),
+            Just("true".to_string()),
+            Just("[]".to_string()),
+            proptest::collection::vec(-3.0f64..3.0, 0..14).prop_map(|v| format!("{v:?}")),
+            proptest::collection::vec(proptest::collection::vec(-2.0f64..2.0, 0..4), 0..4)
+                .prop_map(|v| format!("{v:?}")),
+        ]
+    }
+
+    /// A mutation: (line index seed, kind, value).
+    fn mutate(text: &str, muts: &[(usize, u8, String)]) -> String {
+        let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+        for (i, kind, val) in muts {
+            if lines.is_empty() {
+                break;
+            }
+            let i = i % lines.len();
+            let line = lines[i].clone();
+            match kind % 4 {
+                // replace the value of a `key = value` line
+                0 | 1 => {
+                    if let Some((k, _)) = line.split_once('=')
+                        && !line.trim_start().starts_with('#')
+                        && !line.trim_start().starts_with('[')
+                    {
+                        lines[i] = format!("{k}= {val}");
+                    }
+                }
+                // delete a line
+                2 => {
+                    lines.remove(i);
+                }
+                // duplicate a line elsewhere
+                _ => {
+                    let j = (i * 7 + 3) % lines.len();
+                    lines.insert(j, line);
+                }
+            }
+        }
+        lines.join("\n")
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 3000, failure_persistence: None, .. ProptestConfig::default() })]
+        #[test]
+        fn generated_scenarios_never_panic(
+            which in 0usize..2,
+            muts in proptest::collection::vec((0usize..200, any::<u8>(), value_strategy()), 1..4),
+        ) {
+            let texts = base_lines();
+            let text = mutate(&texts[which], &muts);
+            let path = repo().join("scenarios").join("fuzz.toml");
+            let res = std::panic::catch_unwind(|| {
+                match Scenario::parse(&text, &path) {
+                    Ok(mut s) => s.validate().map(|_| ()),
+                    Err(e) => Err(e),
+                }
+            });
+            prop_assert!(res.is_ok(), "panicked on:\n{}", text);
+            if let Ok(Err(e)) = res {
+                let msg = e.to_string();
+                prop_assert!(!msg.is_empty());
+                if let Some(f) = e.field() {
+                    prop_assert!(!f.is_empty() && msg.contains(f), "{msg}");
+                }
+            }
+        }
+    }
+}
