@@ -1,0 +1,4 @@
+//! Integration tests of the root package: one test binary, one module per topic
+//! (`cargo test --release --test integration`).
+
+mod python_plant;
