@@ -77,6 +77,9 @@ pub struct StepOutcome {
     pub y_pred: Vec<f64>,
     /// Status of the last QP (None when no QP ran).
     pub last_qp: Option<QpStatus>,
+    /// Wall-clock time spent inside the QP backend's `solve` (rest: linearisation,
+    /// data update, line search, bookkeeping).
+    pub qp_time: Duration,
 }
 
 /// Sizes and checks of a design, for `controller --check`.
@@ -220,6 +223,7 @@ impl Controller {
             slack_active: false,
             y_pred: vec![0.0; (d.horizon + 1) * d.ny],
             last_qp: None,
+            qp_time: Duration::ZERO,
         };
         let cap = pb.max_sensed;
         Controller {
@@ -502,6 +506,7 @@ impl Controller {
         let mut improved = false;
         let mut converged = false;
         let mut last_qp = None;
+        let mut qp_time = Duration::ZERO;
         self.pb.set_x0(&self.dx0);
         while sqp_iters < self.max_sqp {
             let now = Instant::now();
@@ -516,6 +521,7 @@ impl Controller {
             let tq = Instant::now();
             let res = self.solver.solve(Some(qp_deadline));
             let dt = tq.elapsed();
+            qp_time += dt;
             sqp_iters += 1;
             qp_iters += res.iterations;
             last_qp = Some(res.status);
@@ -618,6 +624,7 @@ impl Controller {
         self.out.slack_active = v_cur.slack_active;
         self.out.n_regions = self.pb.n_regions(&self.sensed);
         self.out.last_qp = last_qp;
+        self.out.qp_time = qp_time;
         self.out.solve_time = t0.elapsed();
         &self.out
     }

@@ -1,0 +1,207 @@
+//! Criterion benches of one controller step (issue 3).
+//!
+//! * ball-on-plate (N = 8), warm and cold;
+//! * UAV (N = 50, 12 states, 4 inputs) with 0, 2 and 8 sphere obstacles, warm
+//!   (default 3 SQP iterations, and 1 QP per step) and cold;
+//! * UAV with 2 obstacles at N = 25, 50, 100, 150.
+//!
+//! Before the criterion runs, a plain timing pass prints median / p99 wall
+//! clock, SQP and IPM iteration counts per step over a recorded closed loop
+//! (criterion reports no p99). Run: `cargo bench --bench controller_step`.
+
+use std::time::{Duration, Instant};
+
+use common::msg::Obstacle;
+use common::scenario::Scenario;
+use controller::Controller;
+use criterion::{Criterion, criterion_group, criterion_main};
+
+fn scenario(name: &str) -> Scenario {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios")
+        .join(name);
+    Scenario::load(p).expect("scenario")
+}
+
+/// Closed loop on the linear prediction model; returns the visited states.
+fn record_states(
+    s: &Scenario,
+    steps: usize,
+    obstacles: &dyn Fn(&[f64], &[f64]) -> Vec<Obstacle>,
+) -> Vec<Vec<f64>> {
+    let mut ctl = Controller::from_scenario(s).expect("design");
+    let d = ctl.design().clone();
+    let target = s.controller.target.clone();
+    let mut x = s.plant.x0.clone();
+    let mut out = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        out.push(x.clone());
+        let obs = obstacles(&x, &target);
+        let u = ctl
+            .step(&x, &obs, &target, Duration::from_secs(1))
+            .u
+            .clone();
+        let mut xn = vec![0.0; d.nx];
+        for i in 0..d.nx {
+            let mut v = d.x_eq[i];
+            for j in 0..d.nx {
+                v += d.a[(i, j)] * (x[j] - d.x_eq[j]);
+            }
+            for j in 0..d.nu {
+                v += d.b[(i, j)] * (u[j] - d.u_eq[j]);
+            }
+            xn[i] = v;
+        }
+        x = xn;
+    }
+    out
+}
+
+/// `n` spheres of radius 2 about 3 m ahead of the UAV, towards the target.
+fn spheres_ahead(n: usize) -> impl Fn(&[f64], &[f64]) -> Vec<Obstacle> {
+    move |x: &[f64], t: &[f64]| {
+        let mut dir = [t[0] - x[0], t[1] - x[1], t[2] - x[2]];
+        let l = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2])
+            .sqrt()
+            .max(1e-9);
+        for v in dir.iter_mut() {
+            *v /= l;
+        }
+        (0..n)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / n.max(1) as f64;
+                let lat = if n == 1 { 0.0 } else { 1.5 };
+                Obstacle::sphere(
+                    [
+                        x[0] + 3.0 * dir[0] - lat * a.sin() * dir[1],
+                        x[1] + 3.0 * dir[1] + lat * a.sin() * dir[0],
+                        x[2] + 3.0 * dir[2] + lat * a.cos(),
+                    ],
+                    2.0,
+                )
+            })
+            .collect()
+    }
+}
+
+struct Case {
+    ctl: Controller,
+    states: Vec<Vec<f64>>,
+    obs: Vec<Vec<Obstacle>>,
+    target: Vec<f64>,
+    cold: bool,
+    i: usize,
+}
+
+impl Case {
+    fn new(s: &Scenario, n_obs: usize, steps: usize, cold: bool) -> Case {
+        let f = spheres_ahead(n_obs);
+        let states = record_states(s, steps, &|x, t| if n_obs == 0 { vec![] } else { f(x, t) });
+        let target = s.controller.target.clone();
+        let obs = states
+            .iter()
+            .map(|x| if n_obs == 0 { vec![] } else { f(x, &target) })
+            .collect();
+        Case {
+            ctl: Controller::from_scenario(s).unwrap(),
+            states,
+            obs,
+            target,
+            cold,
+            i: 0,
+        }
+    }
+    fn step(&mut self) -> (u32, u32, f64) {
+        let k = self.i % self.states.len();
+        if k == 0 || self.cold {
+            self.ctl.reset();
+        }
+        self.i += 1;
+        let o = self.ctl.step(
+            &self.states[k],
+            &self.obs[k],
+            &self.target,
+            Duration::from_secs(1),
+        );
+        (o.sqp_iters, o.qp_iters, o.qp_time.as_secs_f64() * 1e3)
+    }
+}
+
+fn summary(label: &str, case: &mut Case, n: usize) {
+    let mut t = Vec::with_capacity(n);
+    let (mut sqp, mut ipm, mut tq) = (0u64, 0u64, 0.0f64);
+    for _ in 0..5 {
+        case.step();
+    }
+    for _ in 0..n {
+        let t0 = Instant::now();
+        let (a, b, q) = case.step();
+        t.push(t0.elapsed().as_secs_f64() * 1e3);
+        tq += q;
+        sqp += a as u64;
+        ipm += b as u64;
+    }
+    t.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let q = |p: f64| t[((t.len() as f64 - 1.0) * p).round() as usize];
+    println!(
+        "[summary] {label:<34} median {:8.3} ms  p99 {:8.3} ms  max {:8.3} ms | QPs/step {:.2}  IPM iters/step {:.1}  in-QP share {:.0}%  ms/IPM-iter {:.3}",
+        q(0.5),
+        q(0.99),
+        t[t.len() - 1],
+        sqp as f64 / n as f64,
+        ipm as f64 / n as f64,
+        100.0 * tq / t.iter().sum::<f64>(),
+        tq / ipm.max(1) as f64
+    );
+}
+
+fn benches(c: &mut Criterion) {
+    let quick = std::env::var("BENCH_QUICK").is_ok();
+    let n_sum = if quick { 40 } else { 200 };
+    let bp = scenario("ball_plate_t1.toml");
+    let mut g = c.benchmark_group("controller_step");
+    g.sample_size(if quick { 10 } else { 50 });
+    g.measurement_time(Duration::from_secs(if quick { 1 } else { 5 }));
+    for cold in [false, true] {
+        let label = format!("ball_plate_N8_{}", if cold { "cold" } else { "warm" });
+        let mut case = Case::new(&bp, 0, 60, cold);
+        summary(&label, &mut case, n_sum);
+        g.bench_function(&label, |b| b.iter(|| case.step()));
+    }
+    let uav = scenario("uav_cluttered.toml");
+    if Controller::from_scenario(&uav).is_err() {
+        println!("[summary] UAV scenario does not build a controller; UAV benches skipped");
+        g.finish();
+        return;
+    }
+    for n_obs in [0usize, 2, 8] {
+        for (tag, sqp, cold) in [
+            ("warm", 3u32, false),
+            ("warm_1qp", 1, false),
+            ("cold", 3, true),
+        ] {
+            if cold && n_obs != 2 {
+                continue;
+            }
+            let mut s = uav.clone();
+            s.controller.solver.max_sqp_iters = sqp;
+            let label = format!("uav_N50_obs{n_obs}_{tag}");
+            let mut case = Case::new(&s, n_obs, 120, cold);
+            summary(&label, &mut case, n_sum / 2);
+            g.bench_function(&label, |b| b.iter(|| case.step()));
+        }
+    }
+    for n in [25usize, 50, 100, 150] {
+        let mut s = uav.clone();
+        s.controller.horizon = n;
+        s.controller.solver.max_sqp_iters = 1;
+        let label = format!("uav_obs2_1qp_N{n}");
+        let mut case = Case::new(&s, 2, 60, false);
+        summary(&label, &mut case, n_sum / 4);
+        g.bench_function(&label, |b| b.iter(|| case.step()));
+    }
+    g.finish();
+}
+
+criterion_group!(controller_step, benches);
+criterion_main!(controller_step);
