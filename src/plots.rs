@@ -79,13 +79,11 @@ fn dashed(
     DashedLineSeries::new(pts, 6, 4, color.stroke_width(2))
 }
 
-/// Time series panel: `series` = (label, points, dashed).
-fn time_panel(
-    area: &Area,
-    title: &str,
-    ylabel: &str,
-    series: &[(String, Vec<(f64, f64)>, bool, RGBColor)],
-) -> Result<()> {
+/// One curve of a time panel: (label, points, dashed, colour).
+type Series = (String, Vec<(f64, f64)>, bool, RGBColor);
+
+/// Time series panel.
+fn time_panel(area: &Area, title: &str, ylabel: &str, series: &[Series]) -> Result<()> {
     let (x0, x1) = range(series.iter().flat_map(|s| s.1.iter().map(|p| p.0)));
     let (y0, y1) = range(series.iter().flat_map(|s| s.1.iter().map(|p| p.1)));
     let mut ch = ChartBuilder::on(area)
@@ -314,12 +312,7 @@ pub fn write_plots(
         }
         for (name, b) in [("u_min", &lo), ("u_max", &hi)] {
             if let Some(v) = b.iter().copied().find(|v| v.is_finite()) {
-                series.push((
-                    name.to_string(),
-                    vec![(0.0, v), (t_end, v)],
-                    true,
-                    BLACK.into(),
-                ));
+                series.push((name.to_string(), vec![(0.0, v), (t_end, v)], true, BLACK));
             }
         }
         time_panel(&root, "inputs", "u", &series)?;

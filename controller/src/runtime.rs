@@ -525,11 +525,10 @@ mod tests {
     #[test]
     fn bad_obstacles_rejected_and_staleness_leads_to_safe_stop() {
         let s = scenario("uav_cluttered.toml", |t| {
-            t.replace("horizon = 50", "horizon = 10")
-                .replace(
-                    "[controller.avoidance]",
-                    "obstacle_staleness_limit = 3\n\n[controller.avoidance]",
-                )
+            t.replace("horizon = 50", "horizon = 10").replace(
+                "[controller.avoidance]",
+                "obstacle_staleness_limit = 3\n\n[controller.avoidance]",
+            )
         });
         let mut rt = Runtime::new(&s).unwrap();
         rt.set_budget(Duration::from_secs(5));
