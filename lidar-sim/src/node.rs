@@ -332,6 +332,9 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunSummary> {
         None => None,
     };
     tracing::info!(prefix = %opts.prefix, realtime, rate_hz = rate, "lidar running");
+    // Readiness marker for the supervisor: all ports are open.
+    std::fs::write(opts.out_dir.join(".ready-lidar-sim"), b"ready\n")
+        .map_err(|e| anyhow!("write ready file in {}: {e}", opts.out_dir.display()))?;
 
     let mut newest: Option<State> = None;
     let mut failure: Option<anyhow::Error> = None;
