@@ -114,6 +114,12 @@ impl Ports {
     /// Opens the plant's services under `prefix`.
     pub fn open(prefix: &str) -> Result<Self, RunError> {
         let node = create_node("plant-sim")?;
+        // iceoryx2 installs its SIGINT/SIGTERM handlers lazily, on the first
+        // termination check: do it now, before anything is published, so an early
+        // signal is caught instead of killing the process with unflushed records.
+        if node.wait(Duration::ZERO).is_err() {
+            return Err(RunError::Other("terminated during start-up".into()));
+        }
         let state = Sender::<StateTopic>::open(&node, prefix)?;
         let input = Receiver::<InputTopic>::open(&node, prefix)?;
         Ok(Ports { node, state, input })
@@ -161,6 +167,10 @@ impl Link for IpcLink<'_, '_, '_> {
     fn drain(&mut self, f: &mut dyn FnMut(&Input)) -> Result<(), RunError> {
         self.ports.input.for_each(|i| f(i))?;
         Ok(())
+    }
+
+    fn terminate_requested(&mut self) -> bool {
+        self.ports.terminated()
     }
 }
 

@@ -55,6 +55,11 @@ pub trait Link {
     fn wait(&mut self, timeout: Duration) -> Result<Wake, RunError>;
     /// Calls `f` on every pending input, oldest first.
     fn drain(&mut self, f: &mut dyn FnMut(&Input)) -> Result<(), RunError>;
+    /// Whether SIGINT/SIGTERM arrived (checked once per step, since a fast
+    /// controller may answer before the loop ever blocks in [`Link::wait`]).
+    fn terminate_requested(&mut self) -> bool {
+        false
+    }
 }
 
 /// Lockstep timing.
@@ -262,7 +267,7 @@ pub fn run_lockstep<L: Link, W: Write>(
                 break;
             }
         }
-        if terminate {
+        if terminate || link.terminate_requested() {
             stats.end = Some(EndReason::Signal);
             break;
         }

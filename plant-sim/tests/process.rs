@@ -244,3 +244,52 @@ fn check_flag_validates_without_ipc() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("plant.x0"));
 }
+
+#[test]
+fn sigint_stops_a_running_lockstep_loop_with_flushed_records() {
+    let (scn, out) = scenario_file("sigint", "lockstep", 1000.0, 0.1);
+    let prefix = format!("tmpc-test/plant-sigint-{}", std::process::id());
+    let node = create_node("plant-sim-test").unwrap();
+    let rx = Receiver::<StateTopic>::open(&node, &prefix).unwrap();
+    let tx = Sender::<InputTopic>::open(&node, &prefix).unwrap();
+    let mut child = spawn(&scn, &prefix, &out);
+    let start = Instant::now();
+    let mut signalled = false;
+    let mut last_seq;
+    // Answer promptly (so the plant rarely blocks); interrupt once state 20 is seen.
+    loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "plant did not stop"
+        );
+        let _ = rx.listener().timed_wait(|_| {}, Duration::from_millis(20));
+        if let Some(s) = rx.latest().unwrap() {
+            last_seq = s.seq;
+            if s.flags & State::FLAG_FINAL != 0 {
+                break;
+            }
+            let mut inp = Input::new(s.seq, &[law(s.values())], InputStatus::Optimal);
+            inp.state_stamp_ns = s.stamp_ns;
+            tx.send(&inp).unwrap();
+            if s.seq >= 20 && !signalled {
+                // SAFETY: sending SIGINT to our own child process.
+                unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+                signalled = true;
+            }
+        }
+    }
+    let status = wait_exit(&mut child, Duration::from_secs(5));
+    assert!(status.success(), "exit status {status:?}");
+    assert!(last_seq < 10_000, "stopped early, at {last_seq}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("plant_summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["end"], "signal");
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let samples = csv.lines().filter(|l| l.contains(",sample,")).count() as u64;
+    assert_eq!(
+        samples,
+        summary["steps"].as_u64().unwrap() + 1,
+        "every step flushed plus the final row"
+    );
+}
