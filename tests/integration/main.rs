@@ -1,4 +1,5 @@
 //! Integration tests of the root package: one test binary, one module per topic
 //! (`cargo test --release --test integration`).
 
+mod ipc_bench;
 mod python_plant;
