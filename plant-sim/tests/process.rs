@@ -55,6 +55,13 @@ fn scenario_file(test: &str, mode: &str, duration: f64, ts: f64) -> (PathBuf, Pa
     (path, dir.join("out"))
 }
 
+/// Removes the test's temp folder (on success only, so failures can be inspected).
+fn cleanup(out: &std::path::Path) {
+    if let Some(dir) = out.parent() {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
+
 fn spawn(scenario: &PathBuf, prefix: &str, out: &PathBuf) -> Child {
     Command::new(env!("CARGO_BIN_EXE_plant-sim"))
         .arg("--scenario")
@@ -169,6 +176,7 @@ fn lockstep_process_matches_the_in_process_run() {
     assert_eq!(summary["end"], "duration");
     assert!(summary["saturations"].as_u64().unwrap() >= 1);
     assert!(summary["latency_us"]["n"].as_u64().unwrap() >= 10);
+    cleanup(&out);
 }
 
 #[test]
@@ -190,6 +198,7 @@ fn realtime_process_runs_on_the_timer_and_records_jitter() {
     assert!(jit["p50"].as_f64().unwrap() >= 0.0);
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     assert_eq!(csv.lines().filter(|l| l.contains(",sample,")).count(), 31);
+    cleanup(&out);
 }
 
 #[test]
@@ -221,11 +230,12 @@ fn sigterm_ends_the_run_cleanly_with_flushed_records() {
     assert_eq!(summary["end"], "signal");
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     assert_eq!(csv.lines().count(), 2, "header + the final sample row");
+    cleanup(&out);
 }
 
 #[test]
 fn check_flag_validates_without_ipc() {
-    let (scn, _) = scenario_file("check", "lockstep", 1.0, 0.1);
+    let (scn, out_dir) = scenario_file("check", "lockstep", 1.0, 0.1);
     let out = Command::new(env!("CARGO_BIN_EXE_plant-sim"))
         .args(["--check", "--scenario"])
         .arg(&scn)
@@ -243,6 +253,8 @@ fn check_flag_validates_without_ipc() {
         .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("plant.x0"));
+    assert!(!out_dir.exists(), "--check writes nothing");
+    cleanup(&out_dir);
 }
 
 #[test]
@@ -292,4 +304,5 @@ fn sigint_stops_a_running_lockstep_loop_with_flushed_records() {
         summary["steps"].as_u64().unwrap() + 1,
         "every step flushed plus the final row"
     );
+    cleanup(&out);
 }
