@@ -26,6 +26,12 @@
 //! `clock_nanosleep(TIMER_ABSTIME)`; if a round trip overruns its slot the grid restarts
 //! from now, so no ping is ever sent back-to-back in a paced case.
 //!
+//! ## Rounds
+//! Each case is split into `--rounds` (default 3) rounds; every round spawns a fresh pong
+//! per transport and the transport order rotates between rounds, so a slow drift of
+//! background load is spread over all transports instead of biasing one. The samples of
+//! all rounds are pooled before the percentiles are taken.
+//!
 //! ## Output
 //! One table (p50, p90, p99, p99.9, max in µs, and each baseline's p50/p99 divided by
 //! ours at the same payload and pacing; > 1 means ours is faster), and with `--json FILE`
@@ -144,9 +150,12 @@ struct Args {
     /// Cap on round trips per paced case (keeps 1 kHz cases short).
     #[arg(long, default_value_t = 5_000)]
     n_paced_max: usize,
-    /// Wall-clock cap per case in seconds; a case that hits it reports the samples it has.
+    /// Wall-clock cap per case in seconds (over all rounds); a case that hits it reports the samples it has.
     #[arg(long, default_value_t = 10.0)]
     case_secs: f64,
+    /// Split every case into this many rounds, rotating the transport order per round.
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
     /// Unrecorded back-to-back round trips before each case.
     #[arg(long, default_value_t = 500)]
     warmup: usize,
@@ -568,6 +577,7 @@ impl Pacing {
 }
 
 /// Round-trip samples of one case.
+#[derive(Default)]
 struct Samples {
     /// Round trips requested.
     requested: usize,
@@ -575,6 +585,16 @@ struct Samples {
     lost: usize,
     /// The case hit its wall-clock cap before `requested` round trips.
     truncated: bool,
+}
+
+impl Samples {
+    /// Appends another round of the same case.
+    fn merge(&mut self, o: Samples) {
+        self.requested += o.requested;
+        self.rtt_ns.extend(o.rtt_ns);
+        self.lost += o.lost;
+        self.truncated |= o.truncated;
+    }
 }
 
 fn measure(
@@ -585,15 +605,17 @@ fn measure(
     cap: Duration,
     seq: &mut u64,
 ) -> Result<Samples> {
-    let until = Instant::now() + cap;
+    // Warm-up gets at most a quarter of the cap, so a stalling transport still measures.
+    let warm_until = Instant::now() + cap / 4;
     for _ in 0..warmup {
-        if Instant::now() >= until {
+        if Instant::now() >= warm_until {
             break;
         }
         *seq += 1;
         link.send(*seq)?;
         link.wait_reply(*seq, REPLY_TIMEOUT)?;
     }
+    let until = Instant::now() + cap;
     let mut rtt_ns = Vec::with_capacity(n);
     let mut lost = 0;
     let period = match pacing {
@@ -602,8 +624,8 @@ fn measure(
     };
     let mut next = monotonic_ns() + period;
     let mut truncated = false;
-    for _ in 0..n {
-        if Instant::now() >= until {
+    for i in 0..n {
+        if i > 0 && Instant::now() >= until {
             truncated = true;
             break;
         }
@@ -722,7 +744,7 @@ fn session(
             payload.name(),
             pacing.label()
         );
-        let cap = Duration::from_secs_f64(args.case_secs.max(0.1));
+        let cap = Duration::from_secs_f64((args.case_secs / args.rounds.max(1) as f64).max(0.1));
         let s = measure(link, pacing, n, args.warmup, cap, &mut seq)?;
         out.push((pacing, s));
     }
@@ -942,7 +964,15 @@ fn stats_json(s: &Samples) -> Value {
         "mean_us": if v.is_empty() { 0.0 } else { us(v.iter().sum::<u64>() / v.len() as u64) },
     });
     for (k, q) in QS {
-        o[format!("{k}_us")] = json!(us(percentile(&v, q)));
+        o[format!("{k}_us")] = if v.is_empty() {
+            Value::Null
+        } else {
+            json!(us(percentile(&v, q)))
+        };
+    }
+    if v.is_empty() {
+        o["min_us"] = Value::Null;
+        o["mean_us"] = Value::Null;
     }
     o
 }
@@ -1054,6 +1084,7 @@ fn ping(mut args: Args) -> Result<()> {
         args.n_paced_max = 500;
         args.warmup = 200;
         args.case_secs = args.case_secs.min(0.8);
+        args.rounds = 1;
     }
     let sched = apply_sched(args.ping_cpu, args.fifo, "ping");
     let mut pacings: Vec<(Pacing, usize)> = Vec::new();
@@ -1072,7 +1103,41 @@ fn ping(mut args: Args) -> Result<()> {
     let mut results = Vec::new();
     for &payload in &args.payloads {
         let mut block: Vec<Value> = Vec::new();
-        for &transport in &args.transports {
+        // Rounds, with the transport order rotated each round, spread slow drifts of the
+        // background load over all transports instead of biasing whichever ran last.
+        let rounds = args.rounds.max(1);
+        let per_round: Vec<(Pacing, usize)> = pacings
+            .iter()
+            .map(|&(p, n)| (p, n.div_ceil(rounds)))
+            .collect();
+        let nt = args.transports.len();
+        let mut acc: Vec<Result<Vec<(Pacing, Samples)>, String>> = (0..nt)
+            .map(|_| {
+                Ok(pacings
+                    .iter()
+                    .map(|&(p, _)| (p, Samples::default()))
+                    .collect())
+            })
+            .collect();
+        for round in 0..rounds {
+            for j in 0..nt {
+                let i = (j + round) % nt;
+                let transport = args.transports[i];
+                let Ok(sofar) = &mut acc[i] else { continue };
+                match run_pair(&args, transport, payload, &per_round) {
+                    Ok(v) => {
+                        for ((_, a), (_, b)) in sofar.iter_mut().zip(v) {
+                            a.merge(b);
+                        }
+                    }
+                    Err(e) => {
+                        eprintln!("ipc-bench: {} {}: {e:#}", transport.name(), payload.name());
+                        acc[i] = Err(format!("{e:#}"));
+                    }
+                }
+            }
+        }
+        for (&transport, res) in args.transports.iter().zip(acc) {
             let row = |pacing: Pacing| {
                 json!({
                     "transport": transport.name(),
@@ -1083,7 +1148,7 @@ fn ping(mut args: Args) -> Result<()> {
                     "rate_hz": match pacing { Pacing::BackToBack => Value::Null, Pacing::Hz(r) => json!(r) },
                 })
             };
-            match run_pair(&args, transport, payload, &pacings) {
+            match res {
                 Ok(v) => {
                     for (pacing, s) in v {
                         let mut r = row(pacing);
@@ -1094,10 +1159,9 @@ fn ping(mut args: Args) -> Result<()> {
                     }
                 }
                 Err(e) => {
-                    eprintln!("ipc-bench: {} {}: {e:#}", transport.name(), payload.name());
                     for &(pacing, _) in &pacings {
                         let mut r = row(pacing);
-                        r["error"] = json!(format!("{e:#}"));
+                        r["error"] = json!(e);
                         block.push(r);
                     }
                 }
@@ -1166,6 +1230,7 @@ fn ping(mut args: Args) -> Result<()> {
                 "n_paced_max": args.n_paced_max,
                 "warmup": args.warmup,
                 "case_secs": args.case_secs,
+                "rounds": args.rounds,
                 "reply_timeout_s": REPLY_TIMEOUT.as_secs_f64(),
                 "ping_cpu": args.ping_cpu,
                 "pong_cpu": args.pong_cpu,

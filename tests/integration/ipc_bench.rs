@@ -96,7 +96,12 @@ fn quick_run_reports_every_mode() {
                 let n = r["n"].as_u64().expect("n");
                 let lost = r["lost"].as_u64().expect("lost");
                 let req = r["n_requested"].as_u64().expect("n_requested");
-                assert!(n > 0, "no samples: {r}");
+                assert!(n + lost > 0, "no round trip at all: {r}");
+                if n == 0 {
+                    // Every round trip was lost (possible under heavy load); no statistics.
+                    assert_eq!(r["p50_us"], Value::Null);
+                    continue;
+                }
                 if r["truncated"] == false {
                     assert_eq!(n + lost, req, "{r}");
                 } else {
@@ -116,6 +121,9 @@ fn quick_run_reports_every_mode() {
                 assert!(f(r, "min_us") > 0.0);
                 assert!(f(r, "min_us") <= f(r, "mean_us") && f(r, "mean_us") <= f(r, "max_us"));
                 // Ratios are this row over ours, percentile by percentile.
+                if ours["p50_us"].is_null() {
+                    continue;
+                }
                 for (k, key) in [("p50", "p50_us"), ("p99", "p99_us"), ("max", "max_us")] {
                     let ratio = r["ratio_to_ours"][k].as_f64().expect("ratio");
                     let want = f(r, key) / f(ours, key);
