@@ -83,7 +83,7 @@ struct RunArgs {
     mlockall: bool,
 }
 
-fn init_logs() {
+fn init_logs(iox_default: LogLevel) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt()
@@ -91,7 +91,7 @@ fn init_logs() {
         .with_writer(std::io::stderr)
         .with_ansi(false)
         .try_init();
-    set_log_level_from_env_or(LogLevel::Warn);
+    set_log_level_from_env_or(iox_default);
 }
 
 fn realtime_settings(a: &RunArgs) {
@@ -369,8 +369,9 @@ impl Progress {
 }
 
 fn main() -> ExitCode {
-    init_logs();
     let cli = Cli::parse();
+    // One-shot tools stay quiet about iceoryx2's missing-config notice; the service warns.
+    init_logs(if cli.cmd.is_some() { LogLevel::Error } else { LogLevel::Warn });
     let res = match &cli.cmd {
         Some(Cmd::Setpoint { prefix, y }) => setpoint(prefix, y),
         Some(Cmd::Cleanup) => cleanup(),

@@ -3,3 +3,5 @@
 
 mod ipc_bench;
 mod python_plant;
+mod support;
+mod system;

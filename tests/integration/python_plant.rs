@@ -20,58 +20,12 @@ use std::time::{Duration, Instant};
 use common::msg::State;
 use common::topics::{Sender, StateTopic, create_node};
 
+use crate::support::{bin_dir, ensure_binaries, read_json, repo, temp_out, unique, wait_limited};
+
 /// The example's obstacle (scenario.toml `[[controller.avoidance.regions]]`).
 const OBSTACLE_C: [f64; 2] = [2.0, 0.15];
 const OBSTACLE_R: f64 = 0.5;
 const TARGET: [f64; 2] = [4.0, 0.0];
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// `target/<profile>`: where cargo put this package's binaries for this very test build.
-fn bin_dir() -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_tmpc-report"))
-        .parent()
-        .expect("binary has a parent directory")
-        .to_path_buf()
-}
-
-/// Makes sure the other packages' release binaries the supervisor needs exist
-/// (`CARGO_BIN_EXE_*` only covers this package); builds them once if not.
-fn ensure_binaries() {
-    static ONCE: Mutex<bool> = Mutex::new(false);
-    let mut done = ONCE.lock().unwrap_or_else(|e| e.into_inner());
-    if *done {
-        return;
-    }
-    let dir = bin_dir();
-    let missing: Vec<&str> = ["controller", "plant-sim", "lidar-sim", "tmpc-report"]
-        .into_iter()
-        .filter(|b| !dir.join(b).is_file())
-        .collect();
-    if !missing.is_empty() {
-        assert!(
-            dir.ends_with("release"),
-            "the supervisor runs release binaries; run the tests with --release (missing {missing:?} in {})",
-            dir.display()
-        );
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let target = dir.parent().expect("target dir");
-        eprintln!(
-            "building release binaries {missing:?} into {}",
-            target.display()
-        );
-        let st = Command::new(cargo)
-            .args(["build", "--release", "--bins"])
-            .current_dir(repo())
-            .env("CARGO_TARGET_DIR", target)
-            .status()
-            .expect("run cargo build");
-        assert!(st.success(), "cargo build --release --bins failed");
-    }
-    *done = true;
-}
 
 /// Fails with the fix when the iceoryx2 Python package is not importable.
 fn require_python_iceoryx2() {
@@ -90,46 +44,6 @@ fn require_python_iceoryx2() {
              `python3 -m pip install iceoryx2==0.10.0`"
         ),
     }
-}
-
-fn unique(name: &str) -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos());
-    format!("tmpc-test/{name}/{}/{nanos}", std::process::id())
-}
-
-fn temp_out(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(unique(name).replace('/', "-"));
-    std::fs::create_dir_all(&d).expect("create temp dir");
-    d
-}
-
-/// Waits for `child` at most `limit`; on timeout sends SIGTERM (the supervisor then stops its
-/// children), then panics.
-fn wait_limited(child: &mut std::process::Child, limit: Duration, what: &str) -> ExitStatus {
-    let start = Instant::now();
-    loop {
-        if let Some(st) = child.try_wait().expect("wait for child") {
-            return st;
-        }
-        if start.elapsed() > limit {
-            let _ = Command::new("kill")
-                .args(["-TERM", &child.id().to_string()])
-                .status();
-            std::thread::sleep(Duration::from_secs(2));
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("{what} did not finish within {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn read_json(path: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// One row of trajectory.csv, columns by name (as `tmpc-report` reads it).

@@ -1,0 +1,87 @@
+//! Helpers shared by the integration tests: locating the release binaries,
+//! unique iceoryx2 prefixes and output dirs, bounded waits.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitStatus};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `target/<profile>`: where cargo put this package's binaries for this very test build.
+pub fn bin_dir() -> PathBuf {
+    Path::new(env!("CARGO_BIN_EXE_tmpc-report"))
+        .parent()
+        .expect("binary has a parent directory")
+        .to_path_buf()
+}
+
+/// Makes sure the other packages' release binaries the supervisor needs exist
+/// (`CARGO_BIN_EXE_*` only covers this package); builds them once if not.
+pub fn ensure_binaries() {
+    static ONCE: Mutex<bool> = Mutex::new(false);
+    let mut done = ONCE.lock().unwrap_or_else(|e| e.into_inner());
+    if *done {
+        return;
+    }
+    // Always ask cargo: a no-op when the binaries are fresh, a rebuild when a
+    // crate changed since (stale binaries would test old code).
+    let dir = bin_dir();
+    assert!(
+        dir.ends_with("release"),
+        "the supervisor runs release binaries; run the tests with --release ({})",
+        dir.display()
+    );
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let target = dir.parent().expect("target dir");
+    let st = Command::new(cargo)
+        .args(["build", "--release", "--bins", "-q"])
+        .current_dir(repo())
+        .env("CARGO_TARGET_DIR", target)
+        .status()
+        .expect("run cargo build");
+    assert!(st.success(), "cargo build --release --bins failed");
+    *done = true;
+}
+
+pub fn unique(name: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    format!("tmpc-test/{name}/{}/{nanos}", std::process::id())
+}
+
+pub fn temp_out(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(unique(name).replace('/', "-"));
+    std::fs::create_dir_all(&d).expect("create temp dir");
+    d
+}
+
+/// Waits for `child` at most `limit`; on timeout sends SIGTERM (the supervisor then stops its
+/// children), then panics.
+pub fn wait_limited(child: &mut std::process::Child, limit: Duration, what: &str) -> ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().expect("wait for child") {
+            return st;
+        }
+        if start.elapsed() > limit {
+            let _ = Command::new("kill")
+                .args(["-TERM", &child.id().to_string()])
+                .status();
+            std::thread::sleep(Duration::from_secs(2));
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what} did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+pub fn read_json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
