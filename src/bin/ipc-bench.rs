@@ -538,6 +538,15 @@ impl Drop for Peer {
     }
 }
 
+/// Removes a socket file when dropped, on the error paths too.
+struct Unlink(PathBuf);
+
+impl Drop for Unlink {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
 /// Sleeps until `t_ns` on `CLOCK_MONOTONIC` (absolute; restarts after EINTR).
 fn sleep_until_ns(t_ns: u64) {
     let ts = libc::timespec {
@@ -700,10 +709,10 @@ fn run_pair(
             let _ = std::fs::remove_file(&path);
             let listener =
                 UnixListener::bind(&path).with_context(|| format!("bind {}", path.display()))?;
+            let _unlink = Unlink(path.clone());
             peer = Peer::spawn(args, transport, payload, &path.to_string_lossy())?;
             peer.ready()?;
             let (stream, _) = listener.accept().context("uds accept")?;
-            let _ = std::fs::remove_file(&path);
             Box::new(UdsPing {
                 stream,
                 buf: vec![0u8; bytes],
