@@ -1,0 +1,1741 @@
+//! A structure-exploiting interior-point QP backend for the multistage MPC QP.
+//!
+//! # Problem
+//! The same QP as [`crate::qp`]: min ½zᵀPz + qᵀz s.t. A_E z = b_E (the first
+//! `n_eq` rows of A) and A_I z + s = b_I, s ≥ 0 (the remaining rows).
+//!
+//! # Method: Mehrotra predictor–corrector primal–dual IPM
+//! With multipliers y (equalities) and λ ≥ 0 (inequalities) the residuals are
+//!
+//! ```text
+//! r_d = P z + q + A_Eᵀ y + A_Iᵀ λ,   r_e = A_E z − b_E,   r_i = A_I z + s − b_I,
+//! ```
+//!
+//! and one Newton step, after eliminating ds = −r_i − A_I dz and
+//! dλ = W (A_I dz + r_i) − r_c ⊘ s with W = diag(λ ⊘ s), solves the reduced,
+//! quasi-definite KKT system
+//!
+//! ```text
+//! [ P + A_Iᵀ W A_I + δ I    A_Eᵀ ] [dz]   [ −r_d − A_Iᵀ (W r_i − r_c ⊘ s) ]
+//! [ A_E                   −δ I  ] [dy] = [ −r_e                          ]
+//! ```
+//!
+//! twice per iteration (affine predictor with r_c = s∘λ; corrector with
+//! r_c = s∘λ + ds_a∘dλ_a − σμ, σ = (μ_aff/μ)³), with one factorisation. The
+//! static regularisation δ (1e-9) and a dynamic one on tiny pivots keep the
+//! LDLᵀ without pivoting stable (a quasi-definite matrix is strongly
+//! factorisable, Vanderbei 1995); up to three steps of iterative refinement
+//! against the unregularised matrix remove the bias of δ.
+//!
+//! # Why this factorisation (and not a Riccati recursion)
+//! The KKT unknowns are ordered block by block: block k holds the primal
+//! variables of stage k (x_k, u_k and its slacks, from [`crate::qp::Layout`])
+//! followed by the multipliers of the equality rows whose first stage is k
+//! (x(0) = x̂ and x_{k+1} = A x_k + B u_k for k = 0). The globals (θ, the
+//! y_a slacks, and any equality row that touches only globals) form a last
+//! block. Every row and every entry of P that touches stages k and k+1 only
+//! then lands in the diagonal block k, in the off-diagonal block E_k (rows of
+//! block k+1 × block k) or in the arrow G_k (globals × block k): the KKT
+//! matrix is **block-tridiagonal with an arrow**, and it is factorised by a
+//! block LDLᵀ over dense stage blocks:
+//!
+//! ```text
+//! M_k ← M_k − Ê_{k−1} D_{k−1}⁻¹ Ê_{k−1}ᵀ,  G_k ← G_k − Ĝ_{k−1} D_{k−1}⁻¹ Ê_{k−1}ᵀ,
+//! M_k = L_k D_k L_kᵀ,  Ê_k = E_k L_k⁻ᵀ,  Ĝ_k = G_k L_k⁻ᵀ,
+//! M_G ← M_G − Σ_k Ĝ_k D_k⁻¹ Ĝ_kᵀ,  M_G = L_G D_G L_Gᵀ.
+//! ```
+//!
+//! The structure is *detected* from the layout and the CSC patterns: any row
+//! on (x_N, θ) — the terminal equality, the invariant terminal set of issue 10,
+//! λZ_s rows, general rows on (x_k, u_k) — fits without special code, which a
+//! hand-written Riccati recursion with θ as augmented state would need for each
+//! new kind of row. The per-stage work is that of a Riccati recursion:
+//! inside a block the slacks (lowest degree) are eliminated first, so their
+//! columns only touch the few states of their rows, and the dense kernels skip
+//! structural zeros (Ê_k is nonzero only in the multiplier columns, because
+//! E_k couples the dynamics multipliers to x_{k+1} only). The cost per
+//! iteration is linear in N.
+//!
+//! # Termination, deadline, infeasibility
+//! * Converged when the primal and dual residuals are below `tol` relative to
+//!   the data norms and the duality gap is below `tol` absolute or relative
+//!   (Clarabel's criteria).
+//! * The deadline is checked before each iteration; the best iterate so far
+//!   (smallest max of relative residuals and gap) is returned with
+//!   [`QpStatus::Deadline`] (or [`QpStatus::MaxIterations`]).
+//! * Primal infeasibility: a Farkas certificate (y, λ ≥ 0) with bᵀ(y, λ) < 0
+//!   and ‖Aᵀ(y, λ)‖∞ ≤ 1e-7·|bᵀ(y, λ)|; dual infeasibility: a direction with
+//!   P dz, A_E dz ≈ 0, A_I dz ≤ 0 and qᵀdz < 0. Both are reported as
+//!   [`QpStatus::Infeasible`].
+//!
+//! # Allocation
+//! Every buffer is allocated in [`StructuredQp::new`]; `update` and `solve`
+//! do not allocate (tested with a counting global allocator).
+
+use std::time::Instant;
+
+use crate::qp::{QpData, QpError, QpOutcome, QpSolver, QpStatus};
+
+/// Settings of the structured backend.
+#[derive(Debug, Clone, Copy)]
+pub struct StructuredOptions {
+    /// Relative feasibility and gap tolerance.
+    pub tol: f64,
+    /// Maximum interior-point iterations.
+    pub max_iter: u32,
+}
+
+impl Default for StructuredOptions {
+    fn default() -> Self {
+        StructuredOptions {
+            tol: 1e-8,
+            max_iter: 60,
+        }
+    }
+}
+
+const STATIC_REG: f64 = 1e-9;
+const DYN_EPS: f64 = 1e-13;
+const DYN_DELTA: f64 = 1e-7;
+const IR_MAX: usize = 3;
+
+/// Block-tridiagonal-arrow LDLᵀ with dense stage blocks.
+#[derive(Debug, Clone)]
+struct BlockLdl {
+    /// Number of stage blocks.
+    nb: usize,
+    /// Offsets of each block in the KKT vector (nb + 2 entries: stage blocks, global, end).
+    boff: Vec<usize>,
+    /// Offset of each diagonal block (nb + 1, global last) in `m`.
+    doff: Vec<usize>,
+    /// Offsets of E_k (k < nb − 1) in `m`.
+    eoff: Vec<usize>,
+    /// Active rows (positions in block k+1) of E_k, flattened with `erp`.
+    erow: Vec<usize>,
+    erp: Vec<usize>,
+    /// Active global positions (rows of every G_k).
+    gact: Vec<usize>,
+    /// Offsets of G_k in `m`.
+    goff: Vec<usize>,
+    /// True for a primal (positive-pivot) KKT position.
+    primal: Vec<bool>,
+    /// All dense storage (column-major diagonal blocks, row-major E and G rows).
+    m: Vec<f64>,
+    /// Pivots.
+    d: Vec<f64>,
+    /// Reciprocal pivots.
+    dinv: Vec<f64>,
+    /// Scratch for the global updates.
+    tmp: Vec<f64>,
+    /// First nonzero column of each E row (same indexing as `erow`).
+    est: Vec<usize>,
+    /// First nonzero column of each G row (k · |gact| + a).
+    gst: Vec<usize>,
+    /// Number of dynamic regularisations in the last factorisation.
+    n_dyn: usize,
+}
+
+impl BlockLdl {
+    fn bsize(&self, k: usize) -> usize {
+        self.boff[k + 1] - self.boff[k]
+    }
+
+    /// Dense LDLᵀ in place of the column-major n×n block at `off` (lower part used).
+    fn factor_dense(m: &mut [f64], n: usize, d: &mut [f64], primal: &[bool], n_dyn: &mut usize) {
+        for j in 0..n {
+            let mut p = m[j * n + j];
+            if primal[j] {
+                if p <= DYN_EPS {
+                    p = DYN_DELTA;
+                    *n_dyn += 1;
+                }
+            } else if p >= -DYN_EPS {
+                p = -DYN_DELTA;
+                *n_dyn += 1;
+            }
+            d[j] = p;
+            let inv = 1.0 / p;
+            let (head, tail) = m.split_at_mut((j + 1) * n);
+            let colj = &head[j * n..];
+            for l in j + 1..n {
+                let c = colj[l];
+                if c == 0.0 {
+                    continue;
+                }
+                let cl = c * inv;
+                let coll = &mut tail[(l - j - 1) * n..(l - j) * n];
+                for (a, b) in coll[l..n].iter_mut().zip(&colj[l..n]) {
+                    *a -= cl * b;
+                }
+            }
+            for v in &mut head[j * n + j + 1..(j + 1) * n] {
+                *v *= inv;
+            }
+        }
+    }
+
+    /// In place: r ← L⁻¹ r, L unit lower (column-major n×n).
+    fn fwd(l: &[f64], n: usize, r: &mut [f64]) {
+        for j in 0..n {
+            let v = r[j];
+            if v == 0.0 {
+                continue;
+            }
+            let col = &l[j * n + j + 1..(j + 1) * n];
+            for (a, b) in r[j + 1..n].iter_mut().zip(col) {
+                *a -= b * v;
+            }
+        }
+    }
+
+    /// In place: r ← L⁻¹ r where r\[..st\] = 0.
+    fn fwd_from(l: &[f64], n: usize, r: &mut [f64], st: usize) {
+        for j in st..n {
+            let v = r[j];
+            if v == 0.0 {
+                continue;
+            }
+            let col = &l[j * n + j + 1..(j + 1) * n];
+            for (a, b) in r[j + 1..n].iter_mut().zip(col) {
+                *a -= b * v;
+            }
+        }
+    }
+
+    /// In place: r ← L⁻ᵀ r.
+    fn bwd(l: &[f64], n: usize, r: &mut [f64]) {
+        for j in (0..n).rev() {
+            let col = &l[j * n + j + 1..(j + 1) * n];
+            let mut s = r[j];
+            for (a, b) in r[j + 1..n].iter().zip(col) {
+                s -= a * b;
+            }
+            r[j] = s;
+        }
+    }
+
+    /// Factorises the assembled matrix in `m` (overwritten).
+    fn factor(&mut self) {
+        self.n_dyn = 0;
+        let nb = self.nb;
+        let ng = self.bsize(nb);
+        let na = self.gact.len();
+        let gd = self.doff[nb];
+        for k in 0..nb {
+            let n = self.bsize(k);
+            let b0 = self.boff[k];
+            if k > 0 {
+                // Schur update from block k−1 into M_k and G_k.
+                let np = self.bsize(k - 1);
+                let pb = self.boff[k - 1];
+                let (e0, e1) = (self.erp[k - 1], self.erp[k]);
+                let eo = self.eoff[k - 1];
+                let dk = self.doff[k];
+                let go = self.goff[k];
+                let gp = self.goff[k - 1];
+                for (ii, &pi) in self.erow[e0..e1].iter().enumerate() {
+                    let ri = eo + ii * np;
+                    let si = self.est[e0 + ii];
+                    for (ll, &pl) in self.erow[e0..e1].iter().enumerate() {
+                        if pl > pi {
+                            continue;
+                        }
+                        let rl = eo + ll * np;
+                        let j0 = si.max(self.est[e0 + ll]);
+                        let s: f64 = self.m[ri + j0..ri + np]
+                            .iter()
+                            .zip(&self.m[rl + j0..rl + np])
+                            .zip(&self.dinv[pb + j0..pb + np])
+                            .map(|((a, b), c)| a * b * c)
+                            .sum();
+                        self.m[dk + pl * n + pi] -= s;
+                    }
+                    for a in 0..na {
+                        let rg = gp + a * np;
+                        let j0 = si.max(self.gst[(k - 1) * na + a]);
+                        let s: f64 = self.m[ri + j0..ri + np]
+                            .iter()
+                            .zip(&self.m[rg + j0..rg + np])
+                            .zip(&self.dinv[pb + j0..pb + np])
+                            .map(|((a, b), c)| a * b * c)
+                            .sum();
+                        self.m[go + a * n + pi] -= s;
+                    }
+                }
+            }
+            let dk = self.doff[k];
+            {
+                let (mm, dd) = (&mut self.m, &mut self.d);
+                Self::factor_dense(
+                    &mut mm[dk..dk + n * n],
+                    n,
+                    &mut dd[b0..b0 + n],
+                    &self.primal[b0..b0 + n],
+                    &mut self.n_dyn,
+                );
+            }
+            for j in b0..b0 + n {
+                self.dinv[j] = 1.0 / self.d[j];
+            }
+            // Ê_k = E_k L_k⁻ᵀ (rows solved in place).
+            if k + 1 < nb {
+                let eo = self.eoff[k];
+                let e0 = self.erp[k];
+                for ii in 0..self.erp[k + 1] - e0 {
+                    let (lo, hi) = self.m.split_at_mut(eo);
+                    let row = &mut hi[ii * n..(ii + 1) * n];
+                    let st = row.iter().position(|v| *v != 0.0).unwrap_or(n);
+                    self.est[e0 + ii] = st;
+                    Self::fwd_from(&lo[dk..dk + n * n], n, row, st);
+                }
+            }
+            // Ĝ_k = G_k L_k⁻ᵀ and M_G −= Ĝ_k D_k⁻¹ Ĝ_kᵀ.
+            let go = self.goff[k];
+            for a in 0..na {
+                let (lo, hi) = self.m.split_at_mut(go);
+                let row = &mut hi[a * n..(a + 1) * n];
+                let st = row.iter().position(|v| *v != 0.0).unwrap_or(n);
+                self.gst[k * na + a] = st;
+                Self::fwd_from(&lo[dk..dk + n * n], n, row, st);
+            }
+            for a in 0..na {
+                let pa = self.gact[a];
+                for c in 0..=a {
+                    let pc = self.gact[c];
+                    let j0 = self.gst[k * na + a].max(self.gst[k * na + c]);
+                    let s: f64 = self.m[go + a * n + j0..go + (a + 1) * n]
+                        .iter()
+                        .zip(&self.m[go + c * n + j0..go + (c + 1) * n])
+                        .zip(&self.dinv[b0 + j0..b0 + n])
+                        .map(|((a, b), c)| a * b * c)
+                        .sum();
+                    let (r, cc) = if pa >= pc { (pa, pc) } else { (pc, pa) };
+                    self.m[gd + cc * ng + r] -= s;
+                }
+            }
+        }
+        let g0 = self.boff[nb];
+        let (mm, dd) = (&mut self.m, &mut self.d);
+        Self::factor_dense(
+            &mut mm[gd..gd + ng * ng],
+            ng,
+            &mut dd[g0..g0 + ng],
+            &self.primal[g0..g0 + ng],
+            &mut self.n_dyn,
+        );
+        for j in g0..g0 + ng {
+            self.dinv[j] = 1.0 / self.d[j];
+        }
+    }
+
+    /// Solves in place (r in KKT order).
+    fn solve(&mut self, r: &mut [f64]) {
+        let nb = self.nb;
+        let ng = self.bsize(nb);
+        let na = self.gact.len();
+        let g0 = self.boff[nb];
+        // forward
+        for k in 0..nb {
+            let n = self.bsize(k);
+            let b0 = self.boff[k];
+            if k > 0 {
+                let np = self.bsize(k - 1);
+                let pb = self.boff[k - 1];
+                let eo = self.eoff[k - 1];
+                let e0 = self.erp[k - 1];
+                for (ii, &pi) in self.erow[e0..self.erp[k]].iter().enumerate() {
+                    let j0 = self.est[e0 + ii];
+                    let s: f64 = self.m[eo + ii * np + j0..eo + (ii + 1) * np]
+                        .iter()
+                        .zip(&r[pb + j0..pb + np])
+                        .zip(&self.dinv[pb + j0..pb + np])
+                        .map(|((a, b), c)| a * b * c)
+                        .sum();
+                    r[b0 + pi] -= s;
+                }
+            }
+            let dk = self.doff[k];
+            Self::fwd(&self.m[dk..dk + n * n], n, &mut r[b0..b0 + n]);
+            let go = self.goff[k];
+            for a in 0..na {
+                let j0 = self.gst[k * na + a];
+                let s: f64 = self.m[go + a * n + j0..go + (a + 1) * n]
+                    .iter()
+                    .zip(&r[b0 + j0..b0 + n])
+                    .zip(&self.dinv[b0 + j0..b0 + n])
+                    .map(|((a, b), c)| a * b * c)
+                    .sum();
+                r[g0 + self.gact[a]] -= s;
+            }
+        }
+        let gd = self.doff[nb];
+        Self::fwd(&self.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
+        for (v, d) in r.iter_mut().zip(&self.dinv) {
+            *v *= d;
+        }
+        Self::bwd(&self.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
+        for a in 0..na {
+            self.tmp[a] = r[g0 + self.gact[a]];
+        }
+        for k in (0..nb).rev() {
+            let n = self.bsize(k);
+            let b0 = self.boff[k];
+            let go = self.goff[k];
+            for a in 0..na {
+                let xa = self.tmp[a];
+                if xa == 0.0 {
+                    continue;
+                }
+                let j0 = self.gst[k * na + a];
+                let row = &self.m[go + a * n + j0..go + (a + 1) * n];
+                for ((x, g), di) in r[b0 + j0..b0 + n]
+                    .iter_mut()
+                    .zip(row)
+                    .zip(&self.dinv[b0 + j0..b0 + n])
+                {
+                    *x -= g * di * xa;
+                }
+            }
+            if k + 1 < nb {
+                let nn = self.boff[k + 1];
+                let eo = self.eoff[k];
+                let e0 = self.erp[k];
+                for (ii, &pi) in self.erow[e0..self.erp[k + 1]].iter().enumerate() {
+                    let xa = r[nn + pi];
+                    if xa == 0.0 {
+                        continue;
+                    }
+                    let j0 = self.est[e0 + ii];
+                    let row = &self.m[eo + ii * n + j0..eo + (ii + 1) * n];
+                    for ((x, g), di) in r[b0 + j0..b0 + n]
+                        .iter_mut()
+                        .zip(row)
+                        .zip(&self.dinv[b0 + j0..b0 + n])
+                    {
+                        *x -= g * di * xa;
+                    }
+                }
+            }
+            let dk = self.doff[k];
+            Self::bwd(&self.m[dk..dk + n * n], n, &mut r[b0..b0 + n]);
+        }
+    }
+}
+
+/// One contribution w_r · a[nz1] · a[nz2] of an inequality row to the KKT matrix.
+#[derive(Debug, Clone, Copy)]
+struct Pair {
+    dest: u32,
+    row: u32,
+    nz1: u32,
+    nz2: u32,
+}
+
+/// The structured interior-point backend (see the module docs).
+#[derive(Debug, Clone)]
+pub struct StructuredQp {
+    opt: StructuredOptions,
+    n: usize,
+    me: usize,
+    mi: usize,
+    // problem data (copies; P is constant)
+    p_colptr: Vec<usize>,
+    p_rowval: Vec<usize>,
+    p_nzval: Vec<f64>,
+    a_colptr: Vec<usize>,
+    a_rowval: Vec<usize>,
+    a_nzval: Vec<f64>,
+    q: Vec<f64>,
+    b: Vec<f64>,
+    // KKT structure
+    kpos: Vec<usize>,
+    ldl: BlockLdl,
+    base: Vec<f64>,
+    /// (dest, nz) for the equality entries of A (value copied each assembly).
+    eq_dest: Vec<(u32, u32)>,
+    pairs: Vec<Pair>,
+    // iterates
+    z: Vec<f64>,
+    y: Vec<f64>,
+    lam: Vec<f64>,
+    s: Vec<f64>,
+    best_z: Vec<f64>,
+    // work
+    w: Vec<f64>,
+    rd: Vec<f64>,
+    rp: Vec<f64>,
+    az: Vec<f64>,
+    pz: Vec<f64>,
+    aty: Vec<f64>,
+    dz: Vec<f64>,
+    dy: Vec<f64>,
+    dl: Vec<f64>,
+    ds: Vec<f64>,
+    dsa: Vec<f64>,
+    dla: Vec<f64>,
+    rhs_z: Vec<f64>,
+    rhs_y: Vec<f64>,
+    kv: Vec<f64>,
+    kr: Vec<f64>,
+    tz: Vec<f64>,
+    ty: Vec<f64>,
+    tm: Vec<f64>,
+    rc: Vec<f64>,
+    /// Iterative-refinement steps taken in the last solve (diagnostics).
+    pub ir_steps: u32,
+}
+
+fn stage_of(l: &crate::qp::Layout, v: usize) -> Option<usize> {
+    if v >= l.theta_off {
+        return None;
+    }
+    // stage_off is increasing, N + 1 entries
+    let k = l.stage_off.partition_point(|&o| o <= v);
+    Some(k - 1)
+}
+
+impl StructuredQp {
+    /// Detects the block structure from the layout and the patterns of P and A,
+    /// and allocates every buffer.
+    pub fn new(data: &QpData, opt: StructuredOptions) -> Result<StructuredQp, QpError> {
+        let lay = &data.layout;
+        let n = lay.nvar;
+        let m = data.b.len();
+        let me = data.n_eq;
+        let mi = m - me;
+        if data.p.n != n || data.a.n != n || data.a.m != m || data.q.len() != n {
+            return Err(QpError("structured: inconsistent dimensions".into()));
+        }
+        let nb = lay.horizon + 1;
+        let gblk = nb;
+        // block of each variable and each equality row
+        let mut blk_of = vec![gblk; n + me];
+        for v in 0..n {
+            if let Some(k) = stage_of(lay, v) {
+                blk_of[v] = k;
+            }
+        }
+        // row stage ranges
+        let mut rmin = vec![usize::MAX; m];
+        let mut rmax = vec![0usize; m];
+        for j in 0..n {
+            if let Some(k) = stage_of(lay, j) {
+                for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                    let r = data.a.rowval[t];
+                    rmin[r] = rmin[r].min(k);
+                    rmax[r] = rmax[r].max(k);
+                }
+            }
+        }
+        for r in 0..m {
+            if rmin[r] != usize::MAX && rmax[r] > rmin[r] + 1 {
+                return Err(QpError(format!(
+                    "structured: row {r} couples stages {} and {}",
+                    rmin[r], rmax[r]
+                )));
+            }
+        }
+        for r in 0..me {
+            if rmin[r] != usize::MAX {
+                blk_of[n + r] = rmin[r];
+            }
+        }
+        // degree of each variable (for the order inside a block)
+        let mut deg = vec![0usize; n];
+        for j in 0..n {
+            for t in data.p.colptr[j]..data.p.colptr[j + 1] {
+                let i = data.p.rowval[t];
+                deg[i] += 1;
+                if i != j {
+                    deg[j] += 1;
+                }
+            }
+        }
+        let mut row_cnt = vec![0usize; m];
+        for j in 0..n {
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                row_cnt[data.a.rowval[t]] += 1;
+            }
+        }
+        for j in 0..n {
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                deg[j] += row_cnt[data.a.rowval[t]];
+            }
+        }
+        // KKT order: per block, primal by ascending degree, then equality rows.
+        let mut members: Vec<Vec<usize>> = vec![Vec::new(); nb + 1];
+        for v in 0..n {
+            members[blk_of[v]].push(v);
+        }
+        for mb in members.iter_mut() {
+            mb.sort_by_key(|&v| (deg[v], v));
+        }
+        for r in 0..me {
+            members[blk_of[n + r]].push(n + r);
+        }
+        let mut kpos = vec![0usize; n + me];
+        let mut boff = vec![0usize; nb + 2];
+        let mut primal = vec![true; n + me];
+        let mut off = 0;
+        for (k, mb) in members.iter().enumerate() {
+            boff[k] = off;
+            for &v in mb {
+                kpos[v] = off;
+                primal[off] = v < n;
+                off += 1;
+            }
+        }
+        boff[nb + 1] = off;
+        let blk = |kp: usize| -> (usize, usize) {
+            let k = boff.partition_point(|&o| o <= kp) - 1;
+            (k.min(nb), kp - boff[k.min(nb)])
+        };
+        // collect KKT entries (kkt positions) of P, A_E and the inequality pairs
+        let mut ents: Vec<(usize, usize)> = Vec::new();
+        for j in 0..n {
+            for t in data.p.colptr[j]..data.p.colptr[j + 1] {
+                ents.push((kpos[data.p.rowval[t]], kpos[j]));
+            }
+        }
+        for j in 0..n {
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                let r = data.a.rowval[t];
+                if r < me {
+                    ents.push((kpos[n + r], kpos[j]));
+                }
+            }
+        }
+        // CSR of the inequality rows: (col, nz)
+        let mut rptr = vec![0usize; mi + 1];
+        for j in 0..n {
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                let r = data.a.rowval[t];
+                if r >= me {
+                    rptr[r - me + 1] += 1;
+                }
+            }
+        }
+        for i in 0..mi {
+            rptr[i + 1] += rptr[i];
+        }
+        let mut fill = rptr.clone();
+        let mut rent = vec![(0usize, 0usize); rptr[mi]];
+        for j in 0..n {
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                let r = data.a.rowval[t];
+                if r >= me {
+                    rent[fill[r - me]] = (j, t);
+                    fill[r - me] += 1;
+                }
+            }
+        }
+        let mut pair_src: Vec<(usize, usize, usize)> = Vec::new();
+        for i in 0..mi {
+            let es = &rent[rptr[i]..rptr[i + 1]];
+            for a in 0..es.len() {
+                for c in 0..=a {
+                    ents.push((kpos[es[a].0], kpos[es[c].0]));
+                    pair_src.push((i, es[a].1, es[c].1));
+                }
+            }
+        }
+        // active sets
+        let mut eact: Vec<Vec<bool>> = (0..nb.saturating_sub(1))
+            .map(|k| vec![false; boff[k + 2] - boff[k + 1]])
+            .collect();
+        let ng = boff[nb + 1] - boff[nb];
+        let mut gmask = vec![false; ng];
+        for &(a, c) in &ents {
+            let (ba, pa) = blk(a);
+            let (bc, pc) = blk(c);
+            if ba == bc {
+                continue;
+            }
+            if ba == gblk {
+                gmask[pa] = true;
+            } else if bc == gblk {
+                gmask[pc] = true;
+            } else if ba == bc + 1 {
+                eact[bc][pa] = true;
+            } else if bc == ba + 1 {
+                eact[ba][pc] = true;
+            } else {
+                return Err(QpError(format!(
+                    "structured: entry couples blocks {ba} and {bc}"
+                )));
+            }
+        }
+        let gact: Vec<usize> = (0..ng).filter(|&i| gmask[i]).collect();
+        let mut ginv = vec![usize::MAX; ng];
+        for (a, &p) in gact.iter().enumerate() {
+            ginv[p] = a;
+        }
+        let mut erow = Vec::new();
+        let mut erp = vec![0usize];
+        let mut einv: Vec<Vec<usize>> = Vec::new();
+        for ea in &eact {
+            let mut inv = vec![usize::MAX; ea.len()];
+            for (p, &on) in ea.iter().enumerate() {
+                if on {
+                    inv[p] = erow.len() - erp[erp.len() - 1];
+                    erow.push(p);
+                }
+            }
+            erp.push(erow.len());
+            einv.push(inv);
+        }
+        // storage offsets
+        let mut doff = Vec::with_capacity(nb + 1);
+        let mut o = 0;
+        for k in 0..=nb {
+            doff.push(o);
+            let s = boff[k + 1] - boff[k];
+            o += s * s;
+        }
+        let mut eoff = Vec::with_capacity(nb);
+        for k in 0..nb.saturating_sub(1) {
+            eoff.push(o);
+            o += (erp[k + 1] - erp[k]) * (boff[k + 1] - boff[k]);
+        }
+        let mut goff = Vec::with_capacity(nb);
+        for k in 0..nb {
+            goff.push(o);
+            o += gact.len() * (boff[k + 1] - boff[k]);
+        }
+        let total = o;
+        let dest = |a: usize, c: usize| -> usize {
+            let (ba, pa) = blk(a);
+            let (bc, pc) = blk(c);
+            let bs = |k: usize| boff[k + 1] - boff[k];
+            if ba == bc {
+                let (r, cc) = if pa >= pc { (pa, pc) } else { (pc, pa) };
+                doff[ba] + cc * bs(ba) + r
+            } else if ba == gblk {
+                goff[bc] + ginv[pa] * bs(bc) + pc
+            } else if bc == gblk {
+                goff[ba] + ginv[pc] * bs(ba) + pa
+            } else if ba == bc + 1 {
+                eoff[bc] + einv[bc][pa] * bs(bc) + pc
+            } else {
+                eoff[ba] + einv[ba][pc] * bs(ba) + pa
+            }
+        };
+        // constant part: P and regularisation
+        let mut base = vec![0.0; total];
+        for j in 0..n {
+            for t in data.p.colptr[j]..data.p.colptr[j + 1] {
+                base[dest(kpos[data.p.rowval[t]], kpos[j])] += data.p.nzval[t];
+            }
+        }
+        for kp in 0..n + me {
+            let dd = dest(kp, kp);
+            base[dd] += if primal[kp] { STATIC_REG } else { -STATIC_REG };
+        }
+        let mut eq_dest = Vec::new();
+        for j in 0..n {
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                let r = data.a.rowval[t];
+                if r < me {
+                    eq_dest.push((dest(kpos[n + r], kpos[j]) as u32, t as u32));
+                }
+            }
+        }
+        let mut pairs: Vec<Pair> = pair_src
+            .iter()
+            .map(|&(i, t1, t2)| Pair {
+                dest: 0,
+                row: i as u32,
+                nz1: t1 as u32,
+                nz2: t2 as u32,
+            })
+            .collect();
+        // destinations of the pairs: recompute the columns from nz indices
+        let mut col_of_nz = vec![0usize; data.a.rowval.len()];
+        for j in 0..n {
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                col_of_nz[t] = j;
+            }
+        }
+        for p in pairs.iter_mut() {
+            let c1 = col_of_nz[p.nz1 as usize];
+            let c2 = col_of_nz[p.nz2 as usize];
+            p.dest = dest(kpos[c1], kpos[c2]) as u32;
+        }
+        pairs.sort_by_key(|p| p.dest);
+        if total > u32::MAX as usize {
+            return Err(QpError("structured: problem too large".into()));
+        }
+        let nk = n + me;
+        let erow_len = erow.len();
+        let gact_len = gact.len();
+        let ldl = BlockLdl {
+            nb,
+            boff,
+            doff,
+            eoff,
+            erow,
+            erp,
+            gact,
+            goff,
+            primal,
+            m: vec![0.0; total],
+            d: vec![0.0; nk],
+            dinv: vec![0.0; nk],
+            tmp: vec![0.0; ng.max(1)],
+            est: vec![0; erow_len],
+            gst: vec![0; nb * gact_len],
+            n_dyn: 0,
+        };
+        Ok(StructuredQp {
+            opt,
+            n,
+            me,
+            mi,
+            p_colptr: data.p.colptr.clone(),
+            p_rowval: data.p.rowval.clone(),
+            p_nzval: data.p.nzval.clone(),
+            a_colptr: data.a.colptr.clone(),
+            a_rowval: data.a.rowval.clone(),
+            a_nzval: data.a.nzval.clone(),
+            q: data.q.clone(),
+            b: data.b.clone(),
+            kpos,
+            ldl,
+            base,
+            eq_dest,
+            pairs,
+            z: vec![0.0; n],
+            y: vec![0.0; me],
+            lam: vec![0.0; mi],
+            s: vec![0.0; mi],
+            best_z: vec![0.0; n],
+            w: vec![0.0; mi],
+            rd: vec![0.0; n],
+            rp: vec![0.0; m],
+            az: vec![0.0; m],
+            pz: vec![0.0; n],
+            aty: vec![0.0; n],
+            dz: vec![0.0; n],
+            dy: vec![0.0; me],
+            dl: vec![0.0; mi],
+            ds: vec![0.0; mi],
+            dsa: vec![0.0; mi],
+            dla: vec![0.0; mi],
+            rhs_z: vec![0.0; n],
+            rhs_y: vec![0.0; me],
+            kv: vec![0.0; nk],
+            kr: vec![0.0; nk],
+            tz: vec![0.0; n],
+            ty: vec![0.0; me],
+            tm: vec![0.0; m],
+            rc: vec![0.0; mi],
+            ir_steps: 0,
+        })
+    }
+
+    /// The last equality multipliers y and inequality multipliers λ.
+    pub fn duals(&self) -> (&[f64], &[f64]) {
+        (&self.y, &self.lam)
+    }
+
+    /// out = P z (P symmetric, upper triangle stored).
+    fn p_mul(&self, z: &[f64], out: &mut [f64]) {
+        out.fill(0.0);
+        for j in 0..self.n {
+            let zj = z[j];
+            let mut acc = 0.0;
+            for t in self.p_colptr[j]..self.p_colptr[j + 1] {
+                let i = self.p_rowval[t];
+                let v = self.p_nzval[t];
+                if i == j {
+                    acc += v * zj;
+                } else {
+                    out[i] += v * zj;
+                    acc += v * z[i];
+                }
+            }
+            out[j] += acc;
+        }
+    }
+
+    /// out = A z (all rows).
+    fn a_mul(&self, z: &[f64], out: &mut [f64]) {
+        out.fill(0.0);
+        for j in 0..self.n {
+            let zj = z[j];
+            if zj == 0.0 {
+                continue;
+            }
+            for t in self.a_colptr[j]..self.a_colptr[j + 1] {
+                out[self.a_rowval[t]] += self.a_nzval[t] * zj;
+            }
+        }
+    }
+
+    /// out = Aᵀ v (v over all rows).
+    fn at_mul(&self, v: &[f64], out: &mut [f64]) {
+        for j in 0..self.n {
+            let mut s = 0.0;
+            for t in self.a_colptr[j]..self.a_colptr[j + 1] {
+                s += self.a_nzval[t] * v[self.a_rowval[t]];
+            }
+            out[j] = s;
+        }
+    }
+
+    /// Assembles and factorises the reduced KKT matrix for the current W.
+    fn assemble_factor(&mut self) {
+        let m = &mut self.ldl.m;
+        m.copy_from_slice(&self.base);
+        for &(d, t) in &self.eq_dest {
+            m[d as usize] += self.a_nzval[t as usize];
+        }
+        for p in &self.pairs {
+            m[p.dest as usize] += self.w[p.row as usize]
+                * self.a_nzval[p.nz1 as usize]
+                * self.a_nzval[p.nz2 as usize];
+        }
+        self.ldl.factor();
+    }
+
+    /// Unregularised reduced KKT times (vz, vy) into (oz, oy); uses `tm`.
+    fn kkt_mul(&mut self, vz: &[f64], vy: &[f64], oz: &mut [f64], oy: &mut [f64]) {
+        let mut tm = std::mem::take(&mut self.tm);
+        self.a_mul(vz, &mut tm);
+        oy.copy_from_slice(&tm[..self.me]);
+        tm[..self.me].copy_from_slice(vy);
+        for (t, w) in tm[self.me..].iter_mut().zip(&self.w) {
+            *t *= w;
+        }
+        self.at_mul(&tm, oz);
+        self.tm = tm;
+        let mut pz = std::mem::take(&mut self.pz);
+        self.p_mul(vz, &mut pz);
+        for (o, p) in oz.iter_mut().zip(&pz) {
+            *o += p;
+        }
+        self.pz = pz;
+    }
+
+    /// Solves K [dz; dy] = [rhs_z; rhs_y] with refinement.
+    fn kkt_solve(&mut self) {
+        let (n, me) = (self.n, self.me);
+        for v in 0..n {
+            self.kv[self.kpos[v]] = self.rhs_z[v];
+        }
+        for r in 0..me {
+            self.kv[self.kpos[n + r]] = self.rhs_y[r];
+        }
+        self.ldl.solve(&mut self.kv);
+        for v in 0..n {
+            self.dz[v] = self.kv[self.kpos[v]];
+        }
+        for r in 0..me {
+            self.dy[r] = self.kv[self.kpos[n + r]];
+        }
+        let rn = inf_norm(&self.rhs_z).max(inf_norm(&self.rhs_y));
+        for _ in 0..IR_MAX {
+            let (dz, dy) = (std::mem::take(&mut self.dz), std::mem::take(&mut self.dy));
+            let (mut tz, mut ty) = (std::mem::take(&mut self.tz), std::mem::take(&mut self.ty));
+            self.kkt_mul(&dz, &dy, &mut tz, &mut ty);
+            let mut e: f64 = 0.0;
+            for v in 0..n {
+                let r = self.rhs_z[v] - tz[v];
+                e = e.max(r.abs());
+                self.kr[self.kpos[v]] = r;
+            }
+            for r in 0..me {
+                let x = self.rhs_y[r] - ty[r];
+                e = e.max(x.abs());
+                self.kr[self.kpos[n + r]] = x;
+            }
+            self.dz = dz;
+            self.dy = dy;
+            self.tz = tz;
+            self.ty = ty;
+            if e <= 1e-10 * (1.0 + rn) {
+                break;
+            }
+            self.ir_steps += 1;
+            self.ldl.solve(&mut self.kr);
+            for v in 0..n {
+                self.dz[v] += self.kr[self.kpos[v]];
+            }
+            for r in 0..me {
+                self.dy[r] += self.kr[self.kpos[n + r]];
+            }
+        }
+    }
+
+    /// Residuals at the current iterate; returns (pres, dres, pobj, dobj) with norms.
+    fn residuals(&mut self) -> Residuals {
+        let (n, me) = (self.n, self.me);
+        let mut az = std::mem::take(&mut self.az);
+        self.a_mul(&self.z, &mut az);
+        let mut pz = std::mem::take(&mut self.pz);
+        self.p_mul(&self.z, &mut pz);
+        let mut tm = std::mem::take(&mut self.tm);
+        tm[..me].copy_from_slice(&self.y);
+        tm[me..].copy_from_slice(&self.lam);
+        let mut aty = std::mem::take(&mut self.aty);
+        self.at_mul(&tm, &mut aty);
+        let mut zpz = 0.0;
+        let mut qz = 0.0;
+        for v in 0..n {
+            self.rd[v] = pz[v] + self.q[v] + aty[v];
+            zpz += self.z[v] * pz[v];
+            qz += self.q[v] * self.z[v];
+        }
+        let mut by = 0.0;
+        for r in 0..me {
+            self.rp[r] = az[r] - self.b[r];
+            by += self.b[r] * self.y[r];
+        }
+        for i in 0..self.mi {
+            let r = me + i;
+            self.rp[r] = az[r] + self.s[i] - self.b[r];
+            by += self.b[r] * self.lam[i];
+        }
+        let res = Residuals {
+            pres: inf_norm(&self.rp),
+            dres: inf_norm(&self.rd),
+            pscale: 1.0 + inf_norm(&self.b).max(inf_norm(&az)),
+            dscale: 1.0 + inf_norm(&self.q).max(inf_norm(&pz)).max(inf_norm(&aty)),
+            pobj: 0.5 * zpz + qz,
+            dobj: -0.5 * zpz - by,
+            by,
+            aty_norm: inf_norm(&aty),
+        };
+        self.az = az;
+        self.pz = pz;
+        self.tm = tm;
+        self.aty = aty;
+        res
+    }
+
+    /// Largest step in (0, 1] keeping s + α ds ≥ 0 and λ + α dλ ≥ 0.
+    fn max_step(s: &[f64], ds: &[f64], l: &[f64], dl: &[f64]) -> f64 {
+        let mut a: f64 = 1.0;
+        for (x, d) in s.iter().zip(ds).chain(l.iter().zip(dl)) {
+            if *d < 0.0 {
+                a = a.min(-x / d);
+            }
+        }
+        a
+    }
+
+    /// dλ and ds from dz for a given r_c (stored in `rc`).
+    fn recover(&mut self) {
+        let me = self.me;
+        let mut tm = std::mem::take(&mut self.tm);
+        self.a_mul(&self.dz, &mut tm);
+        for i in 0..self.mi {
+            let adz = tm[me + i];
+            let ri = self.rp[me + i];
+            self.ds[i] = -ri - adz;
+            self.dl[i] = self.w[i] * (adz + ri) - self.rc[i] / self.s[i];
+        }
+        self.tm = tm;
+    }
+
+    /// rhs_z = −r_d − A_Iᵀ(W r_i − r_c ⊘ s), rhs_y = −r_e.
+    fn build_rhs(&mut self) {
+        let me = self.me;
+        let mut tm = std::mem::take(&mut self.tm);
+        tm[..me].fill(0.0);
+        for i in 0..self.mi {
+            tm[me + i] = self.w[i] * self.rp[me + i] - self.rc[i] / self.s[i];
+        }
+        let mut tz = std::mem::take(&mut self.tz);
+        self.at_mul(&tm, &mut tz);
+        for v in 0..self.n {
+            self.rhs_z[v] = -self.rd[v] - tz[v];
+        }
+        for r in 0..me {
+            self.rhs_y[r] = -self.rp[r];
+        }
+        self.tm = tm;
+        self.tz = tz;
+    }
+
+    fn initial_point(&mut self) {
+        let me = self.me;
+        self.w.fill(1.0);
+        self.assemble_factor();
+        // (P + A_IᵀA_I) z + A_Eᵀ y = −q + A_Iᵀ b_I,  A_E z = b_E
+        let mut tm = std::mem::take(&mut self.tm);
+        tm[..me].fill(0.0);
+        tm[me..].copy_from_slice(&self.b[me..]);
+        let mut tz = std::mem::take(&mut self.tz);
+        self.at_mul(&tm, &mut tz);
+        for v in 0..self.n {
+            self.rhs_z[v] = -self.q[v] + tz[v];
+        }
+        self.rhs_y.copy_from_slice(&self.b[..me]);
+        self.tm = tm;
+        self.tz = tz;
+        self.kkt_solve();
+        self.z.copy_from_slice(&self.dz);
+        self.y.copy_from_slice(&self.dy);
+        let mut az = std::mem::take(&mut self.az);
+        self.a_mul(&self.z, &mut az);
+        for i in 0..self.mi {
+            let sl = self.b[me + i] - az[me + i];
+            self.s[i] = sl;
+            self.lam[i] = -sl;
+        }
+        self.az = az;
+        if self.mi == 0 {
+            return;
+        }
+        let smin = self.s.iter().copied().fold(f64::INFINITY, f64::min);
+        let lmin = self.lam.iter().copied().fold(f64::INFINITY, f64::min);
+        let ds = (-1.5 * smin).max(0.0);
+        let dl = (-1.5 * lmin).max(0.0);
+        for v in &mut self.s {
+            *v += ds;
+        }
+        for v in &mut self.lam {
+            *v += dl;
+        }
+        let sl: f64 = self.s.iter().zip(&self.lam).map(|(a, b)| a * b).sum();
+        let ssum: f64 = self.s.iter().sum();
+        let lsum: f64 = self.lam.iter().sum();
+        let ds2 = if lsum > 0.0 { 0.5 * sl / lsum } else { 0.0 };
+        let dl2 = if ssum > 0.0 { 0.5 * sl / ssum } else { 0.0 };
+        for v in &mut self.s {
+            *v = (*v + ds2).max(1e-8);
+        }
+        for v in &mut self.lam {
+            *v = (*v + dl2).max(1e-8);
+        }
+    }
+}
+
+struct Residuals {
+    pres: f64,
+    dres: f64,
+    pscale: f64,
+    dscale: f64,
+    pobj: f64,
+    dobj: f64,
+    by: f64,
+    aty_norm: f64,
+}
+
+fn inf_norm(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |a, x| a.max(x.abs()))
+}
+
+impl QpSolver for StructuredQp {
+    fn name(&self) -> &'static str {
+        "structured"
+    }
+
+    fn update(&mut self, data: &QpData) -> Result<(), QpError> {
+        if data.q.len() != self.q.len()
+            || data.b.len() != self.b.len()
+            || data.a.nzval.len() != self.a_nzval.len()
+        {
+            return Err(QpError("structured: data size changed".into()));
+        }
+        self.q.copy_from_slice(&data.q);
+        self.a_nzval.copy_from_slice(&data.a.nzval);
+        self.b.copy_from_slice(&data.b);
+        Ok(())
+    }
+
+    fn solve(&mut self, deadline: Option<Instant>) -> QpOutcome {
+        let tol = self.opt.tol;
+        self.ir_steps = 0;
+        self.initial_point();
+        let mut best = f64::INFINITY;
+        let status;
+        let mut iters = 0u32;
+        let mi = self.mi;
+        loop {
+            let r = self.residuals();
+            if !(r.pres.is_finite() && r.dres.is_finite() && r.pobj.is_finite()) {
+                status = QpStatus::Failed;
+                break;
+            }
+            let gap = (r.pobj - r.dobj).abs();
+            let gap_rel = gap / 1f64.max(r.pobj.abs().min(r.dobj.abs()));
+            let merit = (r.pres / r.pscale)
+                .max(r.dres / r.dscale)
+                .max(gap_rel.min(gap));
+            if merit < best {
+                best = merit;
+                self.best_z.copy_from_slice(&self.z);
+            }
+            if r.pres <= tol * r.pscale
+                && r.dres <= tol * r.dscale
+                && (gap <= tol || gap_rel <= tol)
+            {
+                status = QpStatus::Solved;
+                break;
+            }
+            // primal infeasibility certificate
+            if r.by < 0.0 && r.aty_norm <= 1e-7 * (-r.by) {
+                status = QpStatus::Infeasible;
+                break;
+            }
+            if iters >= self.opt.max_iter {
+                status = QpStatus::MaxIterations;
+                break;
+            }
+            if let Some(dl) = deadline
+                && Instant::now() >= dl
+            {
+                status = QpStatus::Deadline;
+                break;
+            }
+            iters += 1;
+            for i in 0..mi {
+                self.w[i] = self.lam[i] / self.s[i];
+            }
+            self.assemble_factor();
+            // predictor
+            for i in 0..mi {
+                self.rc[i] = self.s[i] * self.lam[i];
+            }
+            self.build_rhs();
+            self.kkt_solve();
+            // dual infeasibility: a recession direction
+            if self.check_dual_infeasible() {
+                status = QpStatus::Infeasible;
+                break;
+            }
+            self.recover();
+            let a_aff = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
+            let mu = if mi > 0 {
+                self.s
+                    .iter()
+                    .zip(&self.lam)
+                    .map(|(a, b)| a * b)
+                    .sum::<f64>()
+                    / mi as f64
+            } else {
+                0.0
+            };
+            let mut mu_aff = 0.0;
+            for i in 0..mi {
+                mu_aff += (self.s[i] + a_aff * self.ds[i]) * (self.lam[i] + a_aff * self.dl[i]);
+            }
+            if mi > 0 {
+                mu_aff /= mi as f64;
+            }
+            let sigma = if mu > 0.0 {
+                (mu_aff / mu).clamp(0.0, 1.0).powi(3)
+            } else {
+                0.0
+            };
+            self.dsa.copy_from_slice(&self.ds);
+            self.dla.copy_from_slice(&self.dl);
+            // corrector
+            for i in 0..mi {
+                self.rc[i] = self.s[i] * self.lam[i] + self.dsa[i] * self.dla[i] - sigma * mu;
+            }
+            self.build_rhs();
+            self.kkt_solve();
+            self.recover();
+            let amax = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
+            let alpha = (0.99 * amax).min(1.0);
+            for v in 0..self.n {
+                self.z[v] += alpha * self.dz[v];
+            }
+            for r in 0..self.me {
+                self.y[r] += alpha * self.dy[r];
+            }
+            for i in 0..mi {
+                self.s[i] = (self.s[i] + alpha * self.ds[i]).max(1e-300);
+                self.lam[i] = (self.lam[i] + alpha * self.dl[i]).max(1e-300);
+            }
+        }
+        if status == QpStatus::Solved {
+            self.best_z.copy_from_slice(&self.z);
+        }
+        QpOutcome {
+            status,
+            iterations: iters,
+        }
+    }
+
+    fn solution(&self) -> &[f64] {
+        &self.best_z
+    }
+}
+
+impl StructuredQp {
+    /// Whether the predictor direction dz certifies dual infeasibility
+    /// (P dz ≈ 0, A_E dz ≈ 0, A_I dz ≤ 0, qᵀdz < 0).
+    fn check_dual_infeasible(&mut self) -> bool {
+        let qdz: f64 = self.q.iter().zip(&self.dz).map(|(a, b)| a * b).sum();
+        if qdz >= 0.0 {
+            return false;
+        }
+        let nrm = inf_norm(&self.dz);
+        if nrm == 0.0 || -qdz < 1e-6 * nrm * (1.0 + inf_norm(&self.q)) {
+            return false;
+        }
+        let eps = 1e-9 * (-qdz);
+        let mut pz = std::mem::take(&mut self.pz);
+        self.p_mul(&self.dz, &mut pz);
+        let ok_p = inf_norm(&pz) <= eps;
+        self.pz = pz;
+        if !ok_p {
+            return false;
+        }
+        let mut tm = std::mem::take(&mut self.tm);
+        self.a_mul(&self.dz, &mut tm);
+        let me = self.me;
+        let ok = tm[..me].iter().all(|v| v.abs() <= eps) && tm[me..].iter().all(|v| *v <= eps);
+        self.tm = tm;
+        ok
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Controller;
+    use crate::qp::{ClarabelOptions, ClarabelQp};
+    use common::msg::Obstacle;
+    use common::scenario::Scenario;
+    use std::time::Duration;
+
+    fn scenario(name: &str) -> Scenario {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(name);
+        Scenario::load(p).expect("scenario")
+    }
+
+    /// Obstacles: `n` spheres of radius 2 about 3 m ahead of the UAV.
+    fn spheres_ahead(n: usize, x: &[f64], t: &[f64]) -> Vec<Obstacle> {
+        let mut dir = [t[0] - x[0], t[1] - x[1], t[2] - x[2]];
+        let l = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2])
+            .sqrt()
+            .max(1e-9);
+        for v in dir.iter_mut() {
+            *v /= l;
+        }
+        (0..n)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / n.max(1) as f64;
+                let lat = if n == 1 { 0.0 } else { 1.5 };
+                Obstacle::sphere(
+                    [
+                        x[0] + 3.0 * dir[0] - lat * a.sin() * dir[1],
+                        x[1] + 3.0 * dir[1] + lat * a.sin() * dir[0],
+                        x[2] + 3.0 * dir[2] + lat * a.cos(),
+                    ],
+                    2.0,
+                )
+            })
+            .collect()
+    }
+
+    /// QPs of a closed loop (Clarabel controller, linear prediction model as plant).
+    pub(crate) fn record_qps(
+        s: &Scenario,
+        steps: usize,
+        n_obs: usize,
+        every: usize,
+    ) -> Vec<QpData> {
+        let mut ctl = Controller::from_scenario(s).expect("design");
+        let d = ctl.design().clone();
+        let target = s.controller.target.clone();
+        let mut x = s.plant.x0.clone();
+        let mut out = Vec::new();
+        for k in 0..steps {
+            let obs = if n_obs == 0 {
+                vec![]
+            } else {
+                spheres_ahead(n_obs, &x, &target)
+            };
+            let u = ctl
+                .step(&x, &obs, &target, Duration::from_secs(5))
+                .u
+                .clone();
+            if k % every == 0 {
+                out.push(ctl.problem().qp.clone());
+            }
+            let mut xn = vec![0.0; d.nx];
+            for i in 0..d.nx {
+                let mut v = d.x_eq[i];
+                for j in 0..d.nx {
+                    v += d.a[(i, j)] * (x[j] - d.x_eq[j]);
+                }
+                for j in 0..d.nu {
+                    v += d.b[(i, j)] * (u[j] - d.u_eq[j]);
+                }
+                xn[i] = v;
+            }
+            x = xn;
+        }
+        out
+    }
+
+    fn check_against_clarabel(qps: &[QpData], label: &str) {
+        let mut cl = ClarabelQp::new(
+            &qps[0],
+            ClarabelOptions {
+                tol: 1e-9,
+                max_iter: 200,
+            },
+        )
+        .unwrap();
+        let mut st = StructuredQp::new(&qps[0], StructuredOptions::default()).unwrap();
+        let mut worst: f64 = 0.0;
+        for (i, qp) in qps.iter().enumerate() {
+            cl.update(qp).unwrap();
+            let rc = cl.solve(None);
+            assert!(
+                rc.status.converged(),
+                "{label} {i}: clarabel {:?}",
+                rc.status
+            );
+            st.update(qp).unwrap();
+            let rs = st.solve(None);
+            assert_eq!(rs.status, QpStatus::Solved, "{label} {i}");
+            let oc = qp.objective(cl.solution());
+            let os = qp.objective(st.solution());
+            let rel = (oc - os).abs() / oc.abs().max(1.0);
+            let viol = qp.violation(st.solution());
+            worst = worst.max(rel);
+            assert!(
+                rel <= 1e-6,
+                "{label} {i}: objective {os} vs clarabel {oc} (rel {rel:e})"
+            );
+            assert!(viol <= 1e-6, "{label} {i}: violation {viol:e}");
+        }
+        eprintln!(
+            "{label}: {} QPs, worst relative objective difference {worst:.1e}",
+            qps.len()
+        );
+    }
+
+    #[test]
+    fn matches_clarabel_on_uav_closed_loop() {
+        let s = scenario("uav_cluttered.toml");
+        for n_obs in [0usize, 2, 8] {
+            let qps = record_qps(&s, 24, n_obs, 4);
+            check_against_clarabel(&qps, &format!("uav obs{n_obs}"));
+        }
+    }
+
+    #[test]
+    fn matches_clarabel_on_ball_plate_closed_loop() {
+        for name in ["ball_plate_t1.toml", "ball_plate_t2.toml"] {
+            let s = scenario(name);
+            let qps = record_qps(&s, 40, 0, 2);
+            check_against_clarabel(&qps, name);
+        }
+    }
+
+    #[test]
+    fn past_deadline_returns_an_iterate() {
+        let s = scenario("ball_plate_t1.toml");
+        let qps = record_qps(&s, 2, 0, 1);
+        let mut st = StructuredQp::new(&qps[0], StructuredOptions::default()).unwrap();
+        st.update(&qps[0]).unwrap();
+        let r = st.solve(Some(Instant::now()));
+        assert_eq!(r.status, QpStatus::Deadline);
+        assert!(r.status.has_iterate());
+        assert_eq!(st.solution().len(), qps[0].layout.nvar);
+        assert!(st.solution().iter().all(|v| v.is_finite()));
+    }
+
+    /// A random multistage QP: cost Σ_k ‖F_k [z_k; θ]‖² + linear, x0 = x̂,
+    /// x_{k+1} = A x_k + B u_k, boxes on u, soft boxes on x with a slack,
+    /// rows on (x_N, θ), boxes on θ. Feasible by construction around a random
+    /// trajectory unless `infeasible` (then the u boxes contradict each other).
+    pub(crate) fn random_qp(
+        rng: &mut rand_chacha::ChaCha8Rng,
+        n: usize,
+        nx: usize,
+        nu: usize,
+        nth: usize,
+        infeasible: bool,
+    ) -> QpData {
+        use crate::qp::{Layout, Triplets};
+        use rand::Rng;
+        let lay = Layout::new(n, nx, nu, nth, 1, 1, 0, 1);
+        let nv = lay.nvar;
+        let mut r = |s: f64| rng.gen_range(-s..s);
+        let a: Vec<f64> = (0..nx * nx)
+            .map(|i| if i % (nx + 1) == 0 { 1.0 } else { 0.0 } + r(0.3))
+            .collect();
+        let b: Vec<f64> = (0..nx * nu).map(|_| r(1.0)).collect();
+        // reference trajectory
+        let mut zbar = vec![0.0; nv];
+        for i in 0..nx {
+            zbar[lay.x(0) + i] = r(1.0);
+        }
+        for k in 0..n {
+            for j in 0..nu {
+                zbar[lay.u(k) + j] = r(1.0);
+            }
+            for i in 0..nx {
+                let mut v = 0.0;
+                for j in 0..nx {
+                    v += a[i * nx + j] * zbar[lay.x(k) + j];
+                }
+                for j in 0..nu {
+                    v += b[i * nu + j] * zbar[lay.u(k) + j];
+                }
+                zbar[lay.x(k + 1) + i] = v;
+            }
+        }
+        for j in 0..nth {
+            zbar[lay.theta_off + j] = r(1.0);
+        }
+        // cost
+        let mut pt = Triplets::default();
+        let mut dense = vec![0.0; nv * nv];
+        for k in 0..=n {
+            let mut cols: Vec<usize> = (0..nx).map(|i| lay.x(k) + i).collect();
+            if k < n {
+                cols.extend((0..nu).map(|j| lay.u(k) + j));
+            }
+            cols.push(lay.av(k));
+            cols.extend((0..nth).map(|j| lay.theta_off + j));
+            let rows = cols.len();
+            let f: Vec<f64> = (0..rows * cols.len()).map(|_| r(1.0)).collect();
+            let w = 10f64.powf(r(2.0));
+            for (ia, &ca) in cols.iter().enumerate() {
+                for (ib, &cb) in cols.iter().enumerate() {
+                    let mut v = 0.0;
+                    for t in 0..rows {
+                        v += f[t * cols.len() + ia] * f[t * cols.len() + ib];
+                    }
+                    dense[ca * nv + cb] += 2.0 * w * v / k.max(1) as f64;
+                }
+            }
+        }
+        for i in 0..nv {
+            dense[i * nv + i] += 1e-3;
+        }
+        for j in 0..nv {
+            for i in 0..=j {
+                if dense[i * nv + j] != 0.0 {
+                    pt.push(i, j, dense[i * nv + j]);
+                }
+            }
+        }
+        let q: Vec<f64> = (0..nv)
+            .map(|v| {
+                if v == lay.sb(0) || (lay.sb(0)..nv).contains(&v) && v == lay.term() {
+                    100.0
+                } else {
+                    r(1.0)
+                }
+            })
+            .collect();
+        let (p, _) = pt.to_csc(nv, nv);
+        // constraints
+        let mut at = Triplets::default();
+        let mut bv = Vec::new();
+        let mut row = 0;
+        for i in 0..nx {
+            at.push(row, lay.x(0) + i, 1.0);
+            bv.push(zbar[lay.x(0) + i]);
+            row += 1;
+        }
+        for k in 0..n {
+            for i in 0..nx {
+                at.push(row, lay.x(k + 1) + i, 1.0);
+                for j in 0..nx {
+                    at.push(row, lay.x(k) + j, -a[i * nx + j]);
+                }
+                for j in 0..nu {
+                    at.push(row, lay.u(k) + j, -b[i * nu + j]);
+                }
+                bv.push(0.0);
+                row += 1;
+            }
+        }
+        let n_eq = row;
+        let ineq = |at: &mut Triplets,
+                    bv: &mut Vec<f64>,
+                    row: &mut usize,
+                    ent: &[(usize, f64)],
+                    margin: f64| {
+            let mut v = 0.0;
+            for &(c, x) in ent {
+                at.push(*row, c, x);
+                v += x * zbar[c];
+            }
+            bv.push(v + margin);
+            *row += 1;
+        };
+        for k in 0..=n {
+            if k < n {
+                for j in 0..nu {
+                    let c = lay.u(k) + j;
+                    let m1 = if infeasible && k == 0 && j == 0 {
+                        -1.0
+                    } else {
+                        rng_margin(k + j)
+                    };
+                    ineq(&mut at, &mut bv, &mut row, &[(c, 1.0)], m1);
+                    ineq(
+                        &mut at,
+                        &mut bv,
+                        &mut row,
+                        &[(c, -1.0)],
+                        rng_margin(k + 2 * j + 1),
+                    );
+                }
+            }
+            for i in 0..nx {
+                ineq(
+                    &mut at,
+                    &mut bv,
+                    &mut row,
+                    &[(lay.x(k) + i, 1.0), (lay.sb(k), -1.0)],
+                    rng_margin(i + k),
+                );
+            }
+            ineq(&mut at, &mut bv, &mut row, &[(lay.sb(k), -1.0)], 0.0);
+            // avoidance-like row on x_k and its slack
+            ineq(
+                &mut at,
+                &mut bv,
+                &mut row,
+                &[(lay.x(k), 0.7), (lay.av(k), -1.0)],
+                -0.2,
+            );
+            ineq(&mut at, &mut bv, &mut row, &[(lay.av(k), -1.0)], 0.0);
+        }
+        // terminal rows on (x_N, θ) with the terminal slack
+        for i in 0..nx {
+            let mut ent = vec![(lay.x(n) + i, 1.0), (lay.term(), -1.0)];
+            for j in 0..nth {
+                ent.push((lay.theta_off + j, 0.5 / (1 + i + j) as f64));
+            }
+            ineq(&mut at, &mut bv, &mut row, &ent, 0.05);
+        }
+        ineq(&mut at, &mut bv, &mut row, &[(lay.term(), -1.0)], 0.0);
+        for j in 0..nth {
+            ineq(&mut at, &mut bv, &mut row, &[(lay.theta_off + j, 1.0)], 0.3);
+            ineq(
+                &mut at,
+                &mut bv,
+                &mut row,
+                &[(lay.theta_off + j, -1.0)],
+                0.3,
+            );
+        }
+        ineq(&mut at, &mut bv, &mut row, &[(lay.ya_off, -1.0)], 0.0);
+        let (a, _) = at.to_csc(row, nv);
+        QpData {
+            layout: lay,
+            p,
+            q,
+            a,
+            b: bv,
+            n_eq,
+        }
+    }
+
+    fn rng_margin(i: usize) -> f64 {
+        [0.0, 0.02, 0.5, 1e-3, 2.0][i % 5]
+    }
+
+    mod prop {
+        use super::*;
+        use proptest::prelude::*;
+        use rand::SeedableRng;
+
+        proptest! {
+            #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+            #[test]
+            fn random_feasible_multistage_matches_clarabel(
+                seed in 0u64..1_000_000, n in 1usize..12, nx in 1usize..5, nu in 1usize..4, nth in 0usize..3
+            ) {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                let qp = random_qp(&mut rng, n, nx, nu, nth, false);
+                let mut cl = ClarabelQp::new(&qp, ClarabelOptions { tol: 1e-10, max_iter: 200 }).unwrap();
+                let rc = cl.solve(None);
+                prop_assert!(rc.status.converged());
+                let mut st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
+                st.update(&qp).unwrap();
+                let rs = st.solve(None);
+                prop_assert_eq!(rs.status, QpStatus::Solved);
+                let oc = qp.objective(cl.solution());
+                let os = qp.objective(st.solution());
+                prop_assert!((oc - os).abs() <= 1e-6 * oc.abs().max(1.0), "obj {} vs {}", os, oc);
+                prop_assert!(qp.violation(st.solution()) <= 1e-6);
+            }
+
+            #[test]
+            fn contradictory_bounds_are_reported_infeasible(
+                seed in 0u64..1_000_000, n in 1usize..8, nx in 1usize..4, nu in 1usize..3
+            ) {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                let qp = random_qp(&mut rng, n, nx, nu, 1, true);
+                let mut cl = ClarabelQp::new(&qp, ClarabelOptions { tol: 1e-8, max_iter: 200 }).unwrap();
+                prop_assert_eq!(cl.solve(None).status, QpStatus::Infeasible);
+                let mut st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
+                st.update(&qp).unwrap();
+                prop_assert_eq!(st.solve(None).status, QpStatus::Infeasible);
+            }
+        }
+    }
+
+    /// Infeasible through the dynamics: x⁺ = x + u, |u| ≤ 1, x0 = 0, x_N ≥ N + 1.
+    #[test]
+    fn unreachable_terminal_bound_is_infeasible() {
+        use crate::qp::{Layout, Triplets};
+        let n = 10;
+        let lay = Layout::new(n, 1, 1, 0, 0, 0, 0, 0);
+        let nv = lay.nvar;
+        let mut pt = Triplets::default();
+        for v in 0..nv {
+            pt.push(v, v, 1.0);
+        }
+        let (p, _) = pt.to_csc(nv, nv);
+        let mut at = Triplets::default();
+        let mut b = Vec::new();
+        at.push(0, lay.x(0), 1.0);
+        b.push(0.0);
+        for k in 0..n {
+            at.push(k + 1, lay.x(k + 1), 1.0);
+            at.push(k + 1, lay.x(k), -1.0);
+            at.push(k + 1, lay.u(k), -1.0);
+            b.push(0.0);
+        }
+        let mut row = n + 1;
+        for k in 0..n {
+            at.push(row, lay.u(k), 1.0);
+            at.push(row + 1, lay.u(k), -1.0);
+            b.extend([1.0, 1.0]);
+            row += 2;
+        }
+        at.push(row, lay.x(n), -1.0);
+        b.push(-(n as f64 + 1.0));
+        row += 1;
+        let (a, _) = at.to_csc(row, nv);
+        let qp = QpData {
+            layout: lay,
+            p,
+            q: vec![0.0; nv],
+            a,
+            b,
+            n_eq: n + 1,
+        };
+        let mut st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
+        assert_eq!(st.solve(None).status, QpStatus::Infeasible);
+        let mut cl = ClarabelQp::new(
+            &qp,
+            ClarabelOptions {
+                tol: 1e-8,
+                max_iter: 200,
+            },
+        )
+        .unwrap();
+        assert_eq!(cl.solve(None).status, QpStatus::Infeasible);
+    }
+}

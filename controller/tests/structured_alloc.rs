@@ -1,0 +1,64 @@
+//! The structured QP backend does not allocate in `update` or `solve`
+//! (counting global allocator, counted on this thread only).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::time::{Duration, Instant};
+
+use common::scenario::Scenario;
+use controller::Controller;
+use controller::qp::QpSolver;
+use controller::qp_structured::{StructuredOptions, StructuredQp};
+
+struct Counting;
+
+thread_local! {
+    static COUNT: Cell<u64> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+fn allocs() -> u64 {
+    COUNT.with(|c| c.get())
+}
+
+#[test]
+fn update_and_solve_do_not_allocate() {
+    for name in ["uav_cluttered.toml", "ball_plate_t1.toml"] {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(name);
+        let s = Scenario::load(p).expect("scenario");
+        let mut ctl = Controller::from_scenario(&s).expect("design");
+        let x = s.plant.x0.clone();
+        ctl.step(&x, &[], &s.controller.target, Duration::from_secs(5));
+        let qp = ctl.problem().qp.clone();
+        let mut st = StructuredQp::new(&qp, StructuredOptions::default()).expect("structure");
+        let before = allocs();
+        assert!(before > 0, "the counting allocator is live");
+        for _ in 0..3 {
+            st.update(&qp).expect("update");
+            let r = st.solve(Some(Instant::now() + Duration::from_secs(10)));
+            assert!(r.status.converged(), "{name}: {:?}", r.status);
+        }
+        let r = st.solve(Some(Instant::now()));
+        assert!(r.status.has_iterate());
+        let n = allocs() - before;
+        assert_eq!(n, 0, "{name}: {n} heap allocations in update/solve");
+    }
+}
