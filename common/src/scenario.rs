@@ -623,6 +623,8 @@ pub enum QpBackend {
     /// Clarabel interior point (the reference).
     #[default]
     Clarabel,
+    /// Structure-exploiting interior point (block-tridiagonal-arrow LDLᵀ over stages).
+    Structured,
 }
 
 /// `[controller.solver]`.
@@ -713,6 +715,31 @@ pub struct ControllerConfig {
     /// Solver settings.
     #[serde(default)]
     pub solver: SolverConfig,
+    /// Settings of the terminal invariant set (used when `terminal = "invariant_set"`).
+    #[serde(default)]
+    pub invariant_set: InvariantSetConfig,
+}
+
+/// `[controller.invariant_set]`: offline computation of Ω_tᵃ and its cache.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct InvariantSetConfig {
+    /// Folder of the cache files (relative to the scenario file). Default `../cache`.
+    pub cache_dir: PathBuf,
+    /// Maximum Gilbert–Tan iterations before giving up. Default 200.
+    pub max_iterations: u32,
+    /// Maximum rows of the set before giving up. Default 3000.
+    pub max_rows: u32,
+}
+
+impl Default for InvariantSetConfig {
+    fn default() -> Self {
+        InvariantSetConfig {
+            cache_dir: PathBuf::from("../cache"),
+            max_iterations: 200,
+            max_rows: 3000,
+        }
+    }
 }
 
 fn d_staleness() -> u64 {

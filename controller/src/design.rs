@@ -79,6 +79,9 @@ pub enum DesignError {
     /// The QP could not be set up.
     #[error("QP setup: {0}")]
     Qp(String),
+    /// The terminal invariant set for tracking could not be computed.
+    #[error(transparent)]
+    TerminalSet(#[from] crate::invariant::InvariantSetError),
 }
 
 /// Kind of the terminal constraint rows on (x(N), θ).
@@ -523,11 +526,16 @@ impl Design {
                 },
                 DMatrix::zeros(nx, nx),
             ),
-            Terminal::InvariantSet => {
-                return Err(DesignError::NotImplemented(
-                    "terminal = \"invariant_set\" (issue 10); use terminal = \"equality\"".into(),
-                ));
-            }
+            // Placeholder rows, replaced by Ω_tᵃ below once the design is complete.
+            Terminal::InvariantSet => (
+                TerminalSet {
+                    kind: TerminalKind::Polyhedron,
+                    g_x: DMatrix::zeros(0, nx),
+                    g_theta: DMatrix::zeros(0, ntheta),
+                    rhs: DVector::zeros(0),
+                },
+                p_lqr.clone(),
+            ),
         };
         let outs = c.avoidance_outputs(ny);
         if outs.len() > 3 && (!c.avoidance.regions.is_empty() || c.avoidance.max_sensed > 0) {
@@ -538,7 +546,7 @@ impl Design {
         if outs.iter().any(|&o| o >= ny) {
             return Err(DesignError::Invalid("avoidance.outputs index ≥ ny".into()));
         }
-        Ok(Design {
+        let mut design = Design {
             nx,
             nu,
             ny,
@@ -573,8 +581,39 @@ impl Design {
             lambda: c.lambda,
             terminal,
             rank6,
-        })
+        };
+        if c.terminal == Terminal::InvariantSet {
+            design.terminal = invariant_terminal(&design, s)?;
+        }
+        Ok(design)
     }
+}
+
+/// Ω_tᵃ (Assumption 5c) as terminal rows G_x x(N) + G_θ θ ≤ g, from the cache
+/// or computed offline (see [`crate::invariant`]). The terminal cost is P.
+fn invariant_terminal(d: &Design, s: &Scenario) -> Result<TerminalSet, DesignError> {
+    let cfg = &s.controller.invariant_set;
+    let opt = crate::invariant::InvariantSetOptions {
+        max_iterations: cfg.max_iterations as usize,
+        max_rows: cfg.max_rows as usize,
+        ..Default::default()
+    };
+    let dir = s.resolve(&cfg.cache_dir);
+    let (poly, stats, origin, path) = crate::invariant::load_or_compute(d, Some(&dir), &opt)?;
+    tracing::info!(
+        facets = poly.rows(),
+        iterations = stats.iterations,
+        seconds = stats.seconds,
+        origin = ?origin,
+        path = ?path,
+        "terminal invariant set for tracking"
+    );
+    Ok(TerminalSet {
+        kind: TerminalKind::Polyhedron,
+        g_x: poly.h.columns(0, d.nx).into_owned(),
+        g_theta: poly.h.columns(d.nx, d.ntheta).into_owned(),
+        rhs: poly.g,
+    })
 }
 
 /// Discretises (A_c, B_c) with sample time `ts`.

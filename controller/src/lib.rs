@@ -32,8 +32,11 @@
 //!   obstacle) or (Π_i max(0, g_i(y)))^ε (keep-in union of ellipsoids, the
 //!   ball-on-plate plate); see [`penalty`].
 //! * Terminal ingredient: Remark 1's equality x(N) = x_a (G_x = I, G_θ = −M_x,
-//!   g = 0) with P = 0. The rows are pluggable ([`design::TerminalSet`]) so the
-//!   invariant set for tracking can replace them.
+//!   g = 0) with P = 0, or (`terminal = "invariant_set"`) the invariant set for
+//!   tracking (x(N), θ) ∈ Ω_tᵃ = {G_x x + G_θ θ ≤ g} of Assumption 5c with the
+//!   terminal cost P of the DARE, computed offline by Gilbert–Tan iteration and
+//!   cached on disk ([`invariant`]). Both are rows on (x(N), θ)
+//!   ([`design::TerminalSet`]), so the QP's structure is the same.
 //! * **Softness.** The state bounds, the general rows and the terminal
 //!   constraint are enforced by exact penalties (linear in the violation, weight
 //!   ρ = `solver.soft_weight`): one slack per stage for the state bounds (L∞ in
@@ -79,9 +82,11 @@
 
 pub mod control;
 pub mod design;
+pub mod invariant;
 pub mod penalty;
 pub mod problem;
 pub mod qp;
+pub mod qp_structured;
 pub mod runtime;
 
 pub use control::{Controller, DesignReport, Status, StepOutcome, check_scenario};

@@ -3,7 +3,7 @@
 
 mod util;
 
-use common::scenario::{Discretization, Scenario, Terminal};
+use common::scenario::{Discretization, Scenario};
 use controller::design::{Design, discretize};
 use controller::{DesignError, check_scenario};
 use nalgebra::DMatrix;
@@ -173,15 +173,6 @@ fn short_horizon_fails_remark_1() {
         }) => assert!(rank < 8),
         other => panic!("expected NotNStepControllable, got {other:?}"),
     }
-}
-
-#[test]
-fn invariant_set_is_reported_not_implemented() {
-    let mut s = util::load("ball_plate_t1.toml");
-    s.controller.terminal = Terminal::InvariantSet;
-    let e = check_scenario(&s).unwrap_err();
-    assert!(matches!(e, DesignError::NotImplemented(_)), "{e}");
-    assert!(e.to_string().contains("invariant_set"));
 }
 
 #[test]
