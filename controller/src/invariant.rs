@@ -61,7 +61,7 @@ pub enum InvariantSetError {
     /// The iteration did not terminate within the configured limits.
     #[error(
         "the invariant set for tracking did not converge: {reason} after {iterations} iterations \
-         with {rows} rows (frontier still {frontier} rows, spectral radius of A+BK {rho:.4}); \
+         with {rows} rows (frontier still {frontier} rows, slowest closed-loop mode {rho:.4} per step); \
          use controller.terminal = \"equality\", a coarser model (larger Ts) or a more \
          contractive gain, or raise controller.invariant_set.max_iterations / max_rows"
     )]
@@ -74,7 +74,7 @@ pub enum InvariantSetError {
         rows: usize,
         /// Rows not yet found redundant.
         frontier: usize,
-        /// Spectral radius of A + BK.
+        /// Slowest mode of A_w apart from the eigenvalues at 1 (ρ(A + BK)).
         rho: f64,
     },
     /// The admissible set is empty or the data are unusable.
@@ -434,7 +434,13 @@ pub fn maximal_admissible_set(
     if aw.ncols() != n || h0.ncols() != n || h0.nrows() != g0.len() {
         return Err(InvariantSetError::Invalid("dimension mismatch".into()));
     }
-    let rho = crate::design::spectral_radius(aw);
+    // Slowest mode apart from the constant θ (eigenvalues at 1): ρ(A + BK) for Ω_tᵃ.
+    let rho = aw
+        .complex_eigenvalues()
+        .iter()
+        .filter(|c| (c.re - 1.0).abs() + c.im.abs() > 1e-9)
+        .map(|c| c.norm())
+        .fold(0.0, f64::max);
     // Row store (normalised) with keep flags.
     let mut h: Vec<Vec<f64>> = Vec::new();
     let mut g: Vec<f64> = Vec::new();
