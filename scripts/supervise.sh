@@ -45,7 +45,7 @@ say() { [ "$quiet" = 1 ] || echo "supervise: $*" >&2; }
 
 if [ "$build" = 1 ]; then
   say "building release binaries"
-  (cd "$here" && cargo build --release --bins -q) || { echo "supervise: build failed" >&2; exit 2; }
+  (cd "$here" && cargo build --release --workspace --bins -q) || { echo "supervise: build failed" >&2; exit 2; }
 fi
 for b in controller plant-sim lidar-sim tmpc-report; do
   [ -x "$bin/$b" ] || { echo "supervise: missing binary $bin/$b (run without --no-build)" >&2; exit 2; }
@@ -74,6 +74,7 @@ rm -f "$out"/.ready-* "$out"/summary.json "$out"/progress.txt
 declare -A pid=()
 declare -A code=()
 declare -A restarts=()
+failures=()
 restart_policy="$(sed -n '/^\[run\]/,/^\[/{s/^restart *= *"\(.*\)".*/\1/p}' "$scenario")"
 max_restarts="$(sed -n '/^\[run\]/,/^\[/{s/^max_restarts *= *\([0-9]*\).*/\1/p}' "$scenario")"
 [ -n "$restart_policy" ] || restart_policy=never
@@ -150,8 +151,15 @@ while [ "$failed_start" = 0 ]; do
         echo "supervise: process $p died (exit ${code[$p]})" >&2
         n="${restarts[$p]:-0}"
         if [ "$restart_policy" = on_failure ] && [ "$n" -lt "$max_restarts" ]; then
+          failures+=(--process "$p#$((n + 1))=${code[$p]}")
           restarts[$p]=$((n + 1))
           say "restarting $p (restart $((n + 1)) of $max_restarts)"
+          # Keep the records of the failed instance next to the new ones.
+          if [ "$p" = plant ]; then
+            for f in trajectory.csv plant_summary.json; do
+              [ -f "$out/$f" ] && mv "$out/$f" "$out/${f%.*}.failed$((n + 1)).${f##*.}"
+            done
+          fi
           "$bin/controller" cleanup >>"$out/supervisor.log" 2>&1 || true
           start "$p"
         fi
@@ -188,7 +196,7 @@ done
 rm -f "$out"/.ready-*
 
 status=0
-report_args=()
+report_args=("${failures[@]}")
 for p in "${procs[@]}"; do
   report_args+=(--process "$p=${code[$p]}")
   if [ "${code[$p]}" != 0 ]; then
@@ -196,6 +204,10 @@ for p in "${procs[@]}"; do
     status=1
   fi
 done
+if [ ${#failures[@]} -gt 0 ]; then
+  echo "supervise: FAILED: restarted after a failure: ${failures[*]}" >&2
+  status=1
+fi
 [ "$interrupted" = 1 ] && status=130
 "$bin/tmpc-report" --scenario "$scenario" --out "$out" "${report_args[@]}" >"$out/report.txt" 2>&1
 rc=$?

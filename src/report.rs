@@ -31,6 +31,8 @@ pub struct TrajRow {
     pub flags: u32,
     /// Loop latency of the input applied from this sample, µs.
     pub latency_us: Option<f64>,
+    /// Sequence number of the state the applied input answered.
+    pub input_seq: Option<u64>,
 }
 
 /// One row of `controller.csv`.
@@ -94,6 +96,7 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<TrajRow>> {
     let iu = prefixed(&h, "u");
     let ifl = col_index(&h, "flags");
     let ilat = col_index(&h, "latency_us");
+    let iis = col_index(&h, "input_seq");
     let mut rows = Vec::new();
     for rec in rd.records() {
         let Ok(rec) = rec else { break }; // a torn last line after a crash
@@ -109,6 +112,10 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<TrajRow>> {
             u: iu.iter().map(|&i| num(&rec, i)).collect(),
             flags: ifl.map_or(0, |i| num(&rec, i) as u32),
             latency_us: ilat.map(|i| num(&rec, i)).filter(|v| v.is_finite()),
+            input_seq: iis
+                .map(|i| num(&rec, i))
+                .filter(|v| v.is_finite())
+                .map(|v| v as u64),
         });
     }
     Ok(rows)
@@ -317,6 +324,9 @@ pub struct Summary {
     pub solve_us: Percentiles,
     /// State send stamp → plant receiving the answering input, µs.
     pub loop_latency_us: Percentiles,
+    /// Loop latency minus the solve time of the same step: the pure overhead of
+    /// the three hops (state → controller, obstacles wait, input → plant), µs.
+    pub loop_overhead_us: Percentiles,
     /// Process exit statuses.
     pub processes: Vec<ProcessStatus>,
     /// Everything went well: all processes exited 0, records complete, no collision.
@@ -428,6 +438,16 @@ pub fn summarize(s: &Scenario, out: &Path, procs: &[ProcessStatus]) -> Result<Su
         .count();
     let solve: Vec<f64> = ctrl.iter().map(|c| c.solve_us).collect();
     let lat: Vec<f64> = traj.iter().filter_map(|r| r.latency_us).collect();
+    let solve_by_seq: BTreeMap<u64, f64> = ctrl.iter().map(|c| (c.seq, c.solve_us)).collect();
+    let overhead: Vec<f64> = traj
+        .iter()
+        .filter(|r| r.sample)
+        .filter_map(|r| {
+            let l = r.latency_us?;
+            let s = solve_by_seq.get(&r.input_seq?)?;
+            Some(l - s)
+        })
+        .collect();
     for p in procs {
         if p.code != 0 {
             reasons.push(format!("process {} exited with code {}", p.name, p.code));
@@ -460,6 +480,7 @@ pub fn summarize(s: &Scenario, out: &Path, procs: &[ProcessStatus]) -> Result<Su
         safe_stops,
         solve_us: percentiles(&solve),
         loop_latency_us: percentiles(&lat),
+        loop_overhead_us: percentiles(&overhead),
         processes: procs.to_vec(),
         ok: reasons.is_empty(),
         reasons,

@@ -16,6 +16,7 @@
 
 use core::fmt::Debug;
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -257,4 +258,33 @@ pub fn create_node(name: &str) -> Result<Node<ipc::Service>, ChannelError> {
         .name(&node_name)
         .create::<ipc::Service>()
         .map_err(|e| err("create node", name, e))
+}
+
+/// Node name of a process `role` (`controller`, `plant`, `lidar`) in the run under `prefix`:
+/// `role@prefix`, cut to iceoryx2's 128-character limit. Peers use it to tell
+/// whether *their* controller/sensor is alive when several runs share a host.
+pub fn node_name(role: &str, prefix: &str) -> String {
+    let mut n = format!("{role}@{prefix}");
+    while n.len() > 128 {
+        n.pop();
+    }
+    n
+}
+
+/// Whether an alive iceoryx2 node named `name` exists (liveness is a file lock
+/// held by the node, so a `kill -9`ed process shows as dead at once).
+/// Errors while listing count as "alive" (no false alarm).
+pub fn node_alive(name: &str) -> bool {
+    let mut alive = false;
+    let res = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = &state
+            && let Some(d) = view.details()
+            && d.name().as_str() == name
+        {
+            alive = true;
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    alive || res.is_err()
 }

@@ -24,7 +24,7 @@ use common::msg::{SetPoint, State, monotonic_ns};
 use common::scenario::{RunMode, Scenario};
 use common::topics::{
     InputTopic, ObstacleTopic, Receiver, Sender, SetPointTopic, StateTopic, TelemetryTopic,
-    create_node,
+    create_node, node_alive, node_name,
 };
 use controller::runtime::{Answer, Recorder, Runtime};
 use iceoryx2::prelude::*;
@@ -196,7 +196,8 @@ fn run(a: &RunArgs) -> Result<()> {
     tracing::info!(scenario = %path.display(), %prefix, budget_ms = rt.budget().as_secs_f64() * 1e3, "controller designed");
     realtime_settings(a);
 
-    let node = create_node("controller")?;
+    let node = create_node(&node_name("controller", &prefix))?;
+    let lidar_node = node_name("lidar", &prefix);
     let state_rx = Receiver::<StateTopic>::open(&node, &prefix)?;
     let obs_rx = if rt.has_sensor() {
         Some(Receiver::<ObstacleTopic>::open(&node, &prefix)?)
@@ -270,9 +271,12 @@ fn run(a: &RunArgs) -> Result<()> {
             continue;
         };
         // Lockstep: the obstacle set for this very state must be used.
+        // A dead sensor (iceoryx2 dead-node detection) is not waited for: the last set
+        // is used until it is too stale, then the step is a safe stop.
         if let Some(o) = &obs_rx
             && lockstep
             && rt.obstacles_seq() != Some(st.seq)
+            && (rt.obstacles_seq().is_none() || node_alive(&lidar_node))
         {
             let until = Instant::now() + obstacle_wait;
             while rt.obstacles_seq().is_none_or(|q| q < st.seq) {
@@ -371,7 +375,11 @@ impl Progress {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // One-shot tools stay quiet about iceoryx2's missing-config notice; the service warns.
-    init_logs(if cli.cmd.is_some() { LogLevel::Error } else { LogLevel::Warn });
+    init_logs(if cli.cmd.is_some() {
+        LogLevel::Error
+    } else {
+        LogLevel::Warn
+    });
     let res = match &cli.cmd {
         Some(Cmd::Setpoint { prefix, y }) => setpoint(prefix, y),
         Some(Cmd::Cleanup) => cleanup(),

@@ -51,6 +51,8 @@ pub struct Counters {
     pub safe_stops: u64,
     /// Steps where a soft-constraint slack was active.
     pub slack_steps: u64,
+    /// Times a plant (re)started its sequence at 0 while the controller ran.
+    pub plant_restarts: u64,
 }
 
 /// Why an incoming message was rejected.
@@ -262,6 +264,17 @@ impl Runtime {
             self.counters.duplicates += 1;
             return Some(Answer::Duplicate(input));
         }
+        // A plant that (re)starts publishes seq 0 again: a new run on the same prefix
+        // (a restarted or swapped plant). Forget the old sequence and warm start.
+        if st.seq == 0
+            && let Some((last, _)) = self.last
+            && last > 0
+        {
+            tracing::info!(last, "plant restarted (seq 0): resetting the warm start");
+            self.last = None;
+            self.ctrl.reset();
+            self.counters.plant_restarts += 1;
+        }
         if let Err(e) = self.check_state(st, now_ns) {
             self.counters.rejected_states += 1;
             self.flags |= Telemetry::FLAG_REJECTED_DATA;
@@ -387,7 +400,7 @@ impl<W: std::io::Write> Recorder<W> {
         Ok(Recorder { w, ny, nu, rows: 0 })
     }
 
-    /// Appends one step; flushes every 100 rows so a crash loses little.
+    /// Appends one step and flushes it.
     pub fn record(
         &mut self,
         t: f64,
@@ -424,9 +437,8 @@ impl<W: std::io::Write> Recorder<W> {
         }
         writeln!(self.w)?;
         self.rows += 1;
-        if self.rows.is_multiple_of(100) {
-            self.w.flush()?;
-        }
+        // One write per row: after a crash the records up to the fault are complete.
+        self.w.flush()?;
         Ok(())
     }
 
@@ -491,6 +503,16 @@ mod tests {
         assert!(rt.on_state(&state(1, &x0, 0.25, NOW), NOW).is_none());
         assert_eq!(rt.counters().rejected_states, 5);
         assert_eq!(rt.counters().steps, 2);
+        // A restarted plant starts again at seq 0: accepted as a new run.
+        assert!(matches!(
+            rt.on_state(&state(0, &x0, 0.25, NOW), NOW),
+            Some(Answer::Fresh(..))
+        ));
+        assert_eq!(rt.counters().plant_restarts, 1);
+        assert!(matches!(
+            rt.on_state(&state(1, &x0, 0.25, NOW), NOW),
+            Some(Answer::Fresh(..))
+        ));
     }
 
     #[test]

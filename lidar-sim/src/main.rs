@@ -58,12 +58,13 @@ fn main() -> ExitCode {
             }
         };
     }
+    let prefix = cli
+        .prefix
+        .unwrap_or_else(|| format!("tmpc/{}", scenario.name()));
     let opts = RunOptions {
-        prefix: cli
-            .prefix
-            .unwrap_or_else(|| format!("tmpc/{}", scenario.name())),
+        node_name: common::topics::node_name("lidar", &prefix),
+        prefix,
         out_dir: cli.out.unwrap_or_else(|| scenario.output_dir()),
-        node_name: "lidar-sim".into(),
     };
     match run(&scenario, &opts) {
         Ok(_) => ExitCode::SUCCESS,

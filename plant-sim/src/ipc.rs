@@ -22,7 +22,9 @@ use std::time::Duration;
 use common::Scenario;
 use common::msg::{Input, State, monotonic_ns};
 use common::scenario::{ModelKind, RunMode};
-use common::topics::{InputTopic, Receiver, Sender, StateTopic, create_node};
+use common::topics::{
+    InputTopic, Receiver, Sender, StateTopic, create_node, node_alive, node_name,
+};
 use iceoryx2::prelude::*;
 
 use crate::record::{EndReason, Percentiles, PlantSummary, TrajectoryWriter};
@@ -108,12 +110,13 @@ pub struct Ports {
     node: Node<ipc::Service>,
     state: Sender<StateTopic>,
     input: Receiver<InputTopic>,
+    controller_node: String,
 }
 
 impl Ports {
     /// Opens the plant's services under `prefix`.
     pub fn open(prefix: &str) -> Result<Self, RunError> {
-        let node = create_node("plant-sim")?;
+        let node = create_node(&node_name("plant", prefix))?;
         // iceoryx2 installs its SIGINT/SIGTERM handlers lazily, on the first
         // termination check: do it now, before anything is published, so an early
         // signal is caught instead of killing the process with unflushed records.
@@ -122,7 +125,12 @@ impl Ports {
         }
         let state = Sender::<StateTopic>::open(&node, prefix)?;
         let input = Receiver::<InputTopic>::open(&node, prefix)?;
-        Ok(Ports { node, state, input })
+        Ok(Ports {
+            node,
+            state,
+            input,
+            controller_node: node_name("controller", prefix),
+        })
     }
 
     fn terminated(&self) -> bool {
@@ -171,6 +179,10 @@ impl Link for IpcLink<'_, '_, '_> {
 
     fn terminate_requested(&mut self) -> bool {
         self.ports.terminated()
+    }
+
+    fn peer_alive(&mut self) -> bool {
+        node_alive(&self.ports.controller_node)
     }
 }
 
@@ -345,6 +357,7 @@ pub fn summarize(sc: &Scenario, sim: &Simulator, stats: &mut LoopStats) -> Plant
         overruns: stats.overruns,
         jitter_us: Percentiles::of(&mut stats.jitter_us),
         latency_us: Percentiles::of(&mut stats.latency_us),
+        controller_lost: stats.controller_dead_reported,
         final_state: sim.state().to_vec(),
     }
 }

@@ -170,6 +170,8 @@ pub struct PlantSummary {
     pub jitter_us: Option<Percentiles>,
     /// Loop latency (plant receive time − Input.state_stamp_ns) of every input received, µs.
     pub latency_us: Option<Percentiles>,
+    /// The controller process was detected dead (iceoryx2 dead-node detection) during the run.
+    pub controller_lost: bool,
     /// Final true state.
     pub final_state: Vec<f64>,
 }

@@ -60,6 +60,12 @@ pub trait Link {
     fn terminate_requested(&mut self) -> bool {
         false
     }
+    /// Whether the controller process is alive (iceoryx2 dead-node detection).
+    /// A dead controller is not waited for: the step is a miss at once, so the
+    /// plant holds its safe input and keeps simulating at full speed.
+    fn peer_alive(&mut self) -> bool {
+        true
+    }
 }
 
 /// Lockstep timing.
@@ -107,6 +113,8 @@ pub struct LoopStats {
     pub jitter_us: Vec<f64>,
     /// The divergence, if the state blew up.
     pub diverged: Option<String>,
+    /// Whether the controller was detected dead (dead-node detection) at some point.
+    pub controller_dead_reported: bool,
 }
 
 /// Number of samples of a run: the first k with k·Ts ≥ duration.
@@ -179,6 +187,8 @@ pub(crate) fn record_and_advance<W: Write>(
     if let Some(e) = io_err {
         return Err(e.into());
     }
+    // One write per sample: after a crash the records up to the fault are complete.
+    rec.flush()?;
     match res {
         Ok(()) => Ok(true),
         Err(e) => {
@@ -213,6 +223,7 @@ pub fn run_lockstep<L: Link, W: Write>(
     let n_steps = total_steps(cfg.duration_s, sim.ts());
     let mut stats = LoopStats::default();
     let mut buf = vec![0.0; sim.nx()];
+    let mut controller_dead = false;
     loop {
         let k = sim.k();
         if k >= n_steps {
@@ -228,7 +239,12 @@ pub fn run_lockstep<L: Link, W: Write>(
             cfg.timeout
         };
         let deadline = start + limit;
-        let mut next_rep = start + cfg.republish;
+        // A controller known dead is checked at once instead of after the first re-publication.
+        let mut next_rep = if controller_dead {
+            start
+        } else {
+            start + cfg.republish
+        };
         let mut answer: Option<(Input, Option<f64>)> = None;
         let mut terminate = false;
         loop {
@@ -249,6 +265,10 @@ pub fn run_lockstep<L: Link, W: Write>(
                 }
             })?;
             if answer.is_some() {
+                if controller_dead {
+                    tracing::info!(k, "controller is back");
+                    controller_dead = false;
+                }
                 break;
             }
             let now = Instant::now();
@@ -256,6 +276,10 @@ pub fn run_lockstep<L: Link, W: Write>(
                 break;
             }
             if now >= next_rep {
+                if stats.inputs_received > 0 && !link.peer_alive() {
+                    controller_dead = true;
+                    break;
+                }
                 msg.flags = 0;
                 link.publish(&mut msg)?;
                 stats.republished += 1;
@@ -274,7 +298,14 @@ pub fn run_lockstep<L: Link, W: Write>(
         let (flags, input_seq, lat) = match answer {
             Some((inp, lat)) => (apply(sim, &inp), Some(inp.seq), lat),
             None => {
-                tracing::warn!(k, "no input for state {k} within {limit:?}; holding");
+                if controller_dead {
+                    if !stats.controller_dead_reported {
+                        tracing::warn!(k, "controller process is dead; holding the safe input");
+                        stats.controller_dead_reported = true;
+                    }
+                } else {
+                    tracing::warn!(k, "no input for state {k} within {limit:?}; holding");
+                }
                 (sim.miss(), None, None)
             }
         };

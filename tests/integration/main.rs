@@ -1,6 +1,7 @@
 //! Integration tests of the root package: one test binary, one module per topic
 //! (`cargo test --release --test integration`).
 
+mod faults;
 mod ipc_bench;
 mod python_plant;
 mod support;

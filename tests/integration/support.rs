@@ -37,12 +37,15 @@ pub fn ensure_binaries() {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let target = dir.parent().expect("target dir");
     let st = Command::new(cargo)
-        .args(["build", "--release", "--bins", "-q"])
+        .args(["build", "--release", "--workspace", "--bins", "-q"])
         .current_dir(repo())
         .env("CARGO_TARGET_DIR", target)
         .status()
         .expect("run cargo build");
-    assert!(st.success(), "cargo build --release --bins failed");
+    assert!(
+        st.success(),
+        "cargo build --release --workspace --bins failed"
+    );
     *done = true;
 }
 

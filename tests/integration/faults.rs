@@ -1,0 +1,258 @@
+//! Process faults with the real processes (issue 8): `kill -9` of each process
+//! mid-run, the supervisor's restart policy, and a plant swap on the same prefix.
+//! Every test has its own prefix and output dir.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::support::{bin_dir, ensure_binaries, read_json, repo, temp_out, unique, wait_limited};
+
+fn scenario_copy(name: &str, out: &Path, edits: &[(&str, &str)]) -> PathBuf {
+    let src = repo().join("scenarios").join(format!("{name}.toml"));
+    let mut text = std::fs::read_to_string(&src).expect("read scenario");
+    let maps = repo().join("scenarios/maps");
+    text = text.replace("map = \"maps/", &format!("map = \"{}/", maps.display()));
+    for (a, b) in edits {
+        assert!(text.contains(a), "edit `{a}` does not apply to {name}");
+        text = text.replace(a, b);
+    }
+    let dst = out.join(format!("{name}.toml"));
+    std::fs::write(&dst, text).expect("write scenario copy");
+    dst
+}
+
+fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Child {
+    Command::new("bash")
+        .arg(repo().join("scripts/supervise.sh"))
+        .arg(scenario)
+        .args([
+            "--out",
+            &out.display().to_string(),
+            "--prefix",
+            prefix,
+            "--no-build",
+            "--quiet",
+        ])
+        .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start supervisor")
+}
+
+/// Pid of the process whose executable is `exe` and whose arguments contain `prefix`.
+fn find_pid(exe: &str, prefix: &str) -> Option<u32> {
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmd
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        if args
+            .first()
+            .is_some_and(|a| a.ends_with(&format!("/{exe}")))
+            && args.iter().any(|a| a == prefix)
+        {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+fn kill9(pid: u32) {
+    let st = Command::new("kill")
+        .args(["-9", &pid.to_string()])
+        .status()
+        .expect("kill");
+    assert!(st.success());
+}
+
+fn rows(path: &Path) -> usize {
+    std::fs::read_to_string(path).map_or(0, |t| t.lines().count().saturating_sub(1))
+}
+
+fn wait_rows(path: &Path, n: usize, limit: Duration) {
+    let t0 = Instant::now();
+    while rows(path) < n {
+        assert!(
+            t0.elapsed() < limit,
+            "{} never reached {n} rows",
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Rows of controller.csv as (seq, status).
+fn statuses(path: &Path) -> Vec<(u64, String)> {
+    let text = std::fs::read_to_string(path).expect("controller.csv");
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let mut it = l.split(',');
+            let seq = it.next().and_then(|s| s.parse().ok()).expect("seq");
+            let _t = it.next();
+            (seq, it.next().expect("status").to_string())
+        })
+        .collect()
+}
+
+#[test]
+fn controller_killed_plant_holds_safe_input_and_finishes() {
+    ensure_binaries();
+    let out = temp_out("fault-ctrl");
+    let sc = scenario_copy("ball_plate_t1", &out, &[]);
+    let prefix = unique("fault-ctrl");
+    let t0 = Instant::now();
+    let mut sup = supervise(&sc, &out, &prefix);
+    wait_rows(&out.join("controller.csv"), 12, Duration::from_secs(90));
+    let pid = find_pid("controller", &prefix).expect("controller pid");
+    kill9(pid);
+    let st = wait_limited(&mut sup, Duration::from_secs(120), "supervisor");
+    assert!(
+        !st.success(),
+        "the supervisor must report the dead controller"
+    );
+    // Dead-node detection: the plant did not wait out its 2 s lockstep timeout at every step.
+    assert!(
+        t0.elapsed() < Duration::from_secs(60),
+        "took {:?}",
+        t0.elapsed()
+    );
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["ok"], false);
+    let reasons = s["reasons"].to_string();
+    assert!(
+        reasons.contains("controller") && reasons.contains("137"),
+        "{reasons}"
+    );
+    // The plant kept simulating and recording to the end, holding its safe input (flag 8).
+    assert_eq!(s["steps"], 61, "{s:#}");
+    let p = read_json(&out.join("plant_summary.json"));
+    assert_eq!(p["controller_lost"], true, "{p:#}");
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    // The final state row carries no input; the one before it is the last applied.
+    let samples: Vec<&str> = traj.lines().filter(|l| l.contains(",sample,")).collect();
+    let last = samples[samples.len() - 2];
+    let flags: u32 = last.split(',').rev().nth(1).unwrap().parse().unwrap();
+    assert!(flags & 8 != 0, "last sample not on the safe input: {last}");
+    // The controller's records up to the fault are complete and parseable.
+    let st = statuses(&out.join("controller.csv"));
+    assert!(st.len() >= 12);
+    assert!(
+        st.windows(2).all(|w| w[1].0 == w[0].0 + 1),
+        "gaps in controller.csv"
+    );
+}
+
+#[test]
+fn sensor_killed_controller_uses_last_set_then_safe_stop() {
+    ensure_binaries();
+    let out = temp_out("fault-lidar");
+    let sc = scenario_copy(
+        "uav_cluttered",
+        &out,
+        &[
+            ("duration_s = 130.0", "duration_s = 2.0"),
+            ("x0 = [-17.0, -12.0, 0.0,", "x0 = [-13.0, -7.0, 7.0,"),
+        ],
+    );
+    let prefix = unique("fault-lidar");
+    let mut sup = supervise(&sc, &out, &prefix);
+    wait_rows(&out.join("controller.csv"), 20, Duration::from_secs(120));
+    let pid = find_pid("lidar-sim", &prefix).expect("lidar pid");
+    kill9(pid);
+    let killed_at = rows(&out.join("controller.csv")) as u64;
+    let st = wait_limited(&mut sup, Duration::from_secs(240), "supervisor");
+    assert!(!st.success());
+    let s = read_json(&out.join("summary.json"));
+    assert!(s["reasons"].to_string().contains("lidar-sim"), "{s:#}");
+    assert_eq!(
+        s["steps"], 201,
+        "the plant and controller carried on: {s:#}"
+    );
+    let st = statuses(&out.join("controller.csv"));
+    // Up to the staleness limit (10 samples) after the last set the controller keeps
+    // controlling; afterwards every step is a safe stop.
+    let first_safe = st
+        .iter()
+        .position(|(_, s)| s == "safe_stop")
+        .expect("no safe_stop after the sensor died");
+    assert!(
+        first_safe as u64 >= killed_at.saturating_sub(2),
+        "safe stop before the sensor died"
+    );
+    assert!(
+        st[first_safe..].iter().all(|(_, s)| s == "safe_stop"),
+        "controlled again without a sensor"
+    );
+    assert_eq!(s["collisions"], 0);
+}
+
+#[test]
+fn plant_killed_controller_waits_and_supervisor_reports() {
+    ensure_binaries();
+    let out = temp_out("fault-plant");
+    let sc = scenario_copy(
+        "ball_plate_t1",
+        &out,
+        &[("duration_s = 15.0", "duration_s = 60.0")],
+    );
+    let prefix = unique("fault-plant");
+    let mut sup = supervise(&sc, &out, &prefix);
+    wait_rows(&out.join("controller.csv"), 10, Duration::from_secs(90));
+    let pid = find_pid("plant-sim", &prefix).expect("plant pid");
+    kill9(pid);
+    let n_at_kill = rows(&out.join("controller.csv"));
+    let st = wait_limited(&mut sup, Duration::from_secs(60), "supervisor");
+    assert!(!st.success());
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["ok"], false);
+    assert!(s["reasons"].to_string().contains("plant"), "{s:#}");
+    // Nothing stale was published after the plant died: at most the step in flight.
+    assert!(rows(&out.join("controller.csv")) <= n_at_kill + 1);
+    // The trajectory up to the fault is parseable (the report read it).
+    assert!(s["steps"].as_u64().unwrap() >= 10, "{s:#}");
+}
+
+#[test]
+fn restart_policy_restarts_the_plant_without_restarting_the_controller() {
+    ensure_binaries();
+    let out = temp_out("fault-restart");
+    let sc = scenario_copy(
+        "ball_plate_t1",
+        &out,
+        &[(
+            "duration_s = 15.0",
+            "duration_s = 40.0\nrestart = \"on_failure\"\nmax_restarts = 1",
+        )],
+    );
+    let prefix = unique("fault-restart");
+    let mut sup = supervise(&sc, &out, &prefix);
+    wait_rows(&out.join("controller.csv"), 10, Duration::from_secs(90));
+    kill9(find_pid("plant-sim", &prefix).expect("plant pid"));
+    let st = wait_limited(&mut sup, Duration::from_secs(180), "supervisor");
+    assert!(!st.success(), "a failure with restart is still reported");
+    let s = read_json(&out.join("summary.json"));
+    assert!(s["reasons"].to_string().contains("plant#1"), "{s:#}");
+    assert_eq!(
+        s["steps"], 161,
+        "the restarted plant ran the whole scenario: {s:#}"
+    );
+    assert!(
+        out.join("trajectory.failed1.csv").is_file(),
+        "records of the failed plant kept"
+    );
+    // The same controller process served both plants: it saw the sequence restart at 0.
+    let c = read_json(&out.join("controller_summary.json"));
+    assert_eq!(c["plant_restarts"], 1, "{c:#}");
+    for e in s["final_error"].as_array().unwrap() {
+        assert!(e.as_f64().unwrap().abs() < 2e-3, "{s:#}");
+    }
+}
