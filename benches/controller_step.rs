@@ -16,11 +16,20 @@ use common::scenario::Scenario;
 use controller::Controller;
 use criterion::{Criterion, criterion_group, criterion_main};
 
+/// Loads a scenario; `QP_BACKEND=clarabel|structured` overrides its QP backend.
 fn scenario(name: &str) -> Scenario {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("scenarios")
         .join(name);
-    Scenario::load(p).expect("scenario")
+    let mut s = Scenario::load(p).expect("scenario");
+    match std::env::var("QP_BACKEND").as_deref() {
+        Ok("structured") => {
+            s.controller.solver.qp_backend = common::scenario::QpBackend::Structured
+        }
+        Ok("clarabel") => s.controller.solver.qp_backend = common::scenario::QpBackend::Clarabel,
+        _ => {}
+    }
+    s
 }
 
 /// Closed loop on the linear prediction model; returns the visited states.

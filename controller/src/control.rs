@@ -4,12 +4,13 @@
 use std::time::{Duration, Instant};
 
 use common::msg::{Obstacle, ObstacleKind};
-use common::scenario::Scenario;
+use common::scenario::{QpBackend, Scenario};
 
 use crate::design::{Design, DesignError};
 use crate::penalty::KeepOut;
 use crate::problem::{CostParts, Plan, Problem};
 use crate::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
+use crate::qp_structured::{StructuredOptions, StructuredQp};
 
 /// Status of one step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -174,20 +175,31 @@ impl Controller {
         let design = Design::from_scenario(s)?;
         let pb = Problem::new(design, s);
         let sc = &s.controller.solver;
-        let solver = ClarabelQp::new(
-            &pb.qp,
-            ClarabelOptions {
-                tol: sc.qp_tol,
-                max_iter: sc.qp_max_iter,
-            },
-        )
-        .map_err(|e| DesignError::Qp(e.to_string()))?;
-        Ok(Self::with_solver(
-            pb,
-            Box::new(solver),
-            sc.max_sqp_iters,
-            sc.sqp_tol,
-        ))
+        let solver: Box<dyn QpSolver> = match sc.qp_backend {
+            QpBackend::Clarabel => Box::new(
+                ClarabelQp::new(
+                    &pb.qp,
+                    ClarabelOptions {
+                        tol: sc.qp_tol,
+                        max_iter: sc.qp_max_iter,
+                    },
+                )
+                .map_err(|e| DesignError::Qp(e.to_string()))?,
+            ),
+            // Solved one decade tighter than Clarabel's tolerance so that both
+            // agree to 1e-6 relative in objective (see qp_structured tests).
+            QpBackend::Structured => Box::new(
+                StructuredQp::new(
+                    &pb.qp,
+                    StructuredOptions {
+                        tol: sc.qp_tol * 0.1,
+                        max_iter: sc.qp_max_iter.max(60),
+                    },
+                )
+                .map_err(|e| DesignError::Qp(e.to_string()))?,
+            ),
+        };
+        Ok(Self::with_solver(pb, solver, sc.max_sqp_iters, sc.sqp_tol))
     }
 
     /// Builds a controller around an existing formulation and QP backend.

@@ -1685,6 +1685,56 @@ mod tests {
         }
     }
 
+    /// The controller with `qp_backend = "structured"` follows the Clarabel
+    /// controller's closed loop: the same V_N at every step to
+    /// 1e-4 relative (the SCP costs differ by the QP tolerances; the QP-level
+    /// agreement to 1e-6 is tested above).
+    #[test]
+    fn controller_with_structured_backend_matches_clarabel_controller() {
+        for (name, n_obs, steps) in [
+            ("ball_plate_t1.toml", 0, 30),
+            ("ball_plate_t2.toml", 0, 30),
+            ("uav_cluttered.toml", 2, 15),
+        ] {
+            let s = scenario(name);
+            let mut s2 = s.clone();
+            s2.controller.solver.qp_backend = common::scenario::QpBackend::Structured;
+            let mut c1 = Controller::from_scenario(&s).unwrap();
+            let mut c2 = Controller::from_scenario(&s2).unwrap();
+            let target = s.controller.target.clone();
+            let d = c1.design().clone();
+            let mut x = s.plant.x0.clone();
+            for k in 0..steps {
+                let obs = if n_obs == 0 {
+                    vec![]
+                } else {
+                    spheres_ahead(n_obs, &x, &target)
+                };
+                let o1 = c1.step(&x, &obs, &target, Duration::from_secs(5)).clone();
+                let o2 = c2.step(&x, &obs, &target, Duration::from_secs(5)).clone();
+                let rel = (o1.cost - o2.cost).abs() / o1.cost.abs().max(1.0);
+                assert!(
+                    rel <= 1e-4,
+                    "{name} step {k}: cost {} vs {} ({rel:e})",
+                    o2.cost,
+                    o1.cost
+                );
+                let mut xn = vec![0.0; d.nx];
+                for i in 0..d.nx {
+                    let mut v = d.x_eq[i];
+                    for j in 0..d.nx {
+                        v += d.a[(i, j)] * (x[j] - d.x_eq[j]);
+                    }
+                    for j in 0..d.nu {
+                        v += d.b[(i, j)] * (o1.u[j] - d.u_eq[j]);
+                    }
+                    xn[i] = v;
+                }
+                x = xn;
+            }
+        }
+    }
+
     /// Infeasible through the dynamics: x⁺ = x + u, |u| ≤ 1, x0 = 0, x_N ≥ N + 1.
     #[test]
     fn unreachable_terminal_bound_is_infeasible() {
