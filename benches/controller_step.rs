@@ -9,6 +9,8 @@
 //! clock, SQP and IPM iteration counts per step over a recorded closed loop
 //! (criterion reports no p99). Run: `cargo bench --bench controller_step`.
 
+#![allow(missing_docs)] // criterion's macros generate undocumented items
+
 use std::time::{Duration, Instant};
 
 use common::msg::Obstacle;
@@ -32,12 +34,11 @@ fn scenario(name: &str) -> Scenario {
     s
 }
 
+/// Obstacles seen at a state, given the target.
+type ObstacleFn<'a> = dyn Fn(&[f64], &[f64]) -> Vec<Obstacle> + 'a;
+
 /// Closed loop on the linear prediction model; returns the visited states.
-fn record_states(
-    s: &Scenario,
-    steps: usize,
-    obstacles: &dyn Fn(&[f64], &[f64]) -> Vec<Obstacle>,
-) -> Vec<Vec<f64>> {
+fn record_states(s: &Scenario, steps: usize, obstacles: &ObstacleFn<'_>) -> Vec<Vec<f64>> {
     let mut ctl = Controller::from_scenario(s).expect("design");
     let d = ctl.design().clone();
     let target = s.controller.target.clone();

@@ -703,7 +703,8 @@ pub struct ControllerConfig {
     /// Set-point schedule (times strictly increasing).
     #[serde(default)]
     pub schedule: Vec<SetpointChange>,
-    /// Per-step solve budget, ms. Default 0.6·Ts.
+    /// Per-step solve budget, ms. Default 0.6·Ts. At most Ts in realtime; in lockstep
+    /// (not real time) it may exceed Ts, up to 10 s.
     #[serde(default)]
     pub budget_ms: Option<f64>,
     /// Realtime: obstacle sets older than this many samples trigger `safe_stop`. Default 10.
@@ -1286,12 +1287,17 @@ impl Scenario {
         }
         if let Some(b) = c.budget_ms {
             check_pos("controller.budget_ms", b)?;
-            if b * 1e-3 > c.ts {
+            // In realtime the answer must come within the period; lockstep is not real
+            // time, so a slower-than-real-time simulation may give the solver more room.
+            if self.run.mode == RunMode::Realtime && b * 1e-3 > c.ts {
                 return Err(invalid(
                     "controller.budget_ms",
                     b,
-                    format!("must not exceed Ts = {} ms", c.ts * 1e3),
+                    format!("must not exceed Ts = {} ms in realtime mode", c.ts * 1e3),
                 ));
+            }
+            if b > 10_000.0 {
+                return Err(invalid("controller.budget_ms", b, "must not exceed 10 s"));
             }
         }
         if c.obstacle_staleness_limit == 0 {

@@ -12,9 +12,8 @@
 //!
 //! Needs `python3` with the `iceoryx2==0.10.0` wheel (CI installs it in `.ci/run`).
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, ExitStatus, Stdio};
-use std::sync::Mutex;
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::msg::State;

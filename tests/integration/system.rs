@@ -165,11 +165,6 @@ fn uav_short_run_senses_and_avoids() {
             ("x0 = [-17.0, -12.0, 0.0,", "x0 = [-13.0, -7.0, 7.0,"),
         ],
     );
-    // Lockstep: the budget may exceed Ts (nothing is real time); give the QP room.
-    let text = std::fs::read_to_string(&sc)
-        .unwrap()
-        .replace("lambda = 0.99\n", "lambda = 0.99\nbudget_ms = 10.0\n");
-    std::fs::write(&sc, text).unwrap();
     let s = run(&sc, &out, "sys-uav", Duration::from_secs(240));
     assert_eq!(s["ok"], true, "{s:#}");
     assert_eq!(s["steps"], 301);
@@ -199,6 +194,7 @@ fn uav_realtime_reports_loop_latency() {
         &[
             ("duration_s = 130.0", "duration_s = 2.0"),
             ("mode = \"lockstep\"", "mode = \"realtime\""),
+            ("budget_ms = 40.0", "budget_ms = 6.0"),
         ],
     );
     let s = run(&sc, &out, "sys-rt", Duration::from_secs(120));
