@@ -2,7 +2,7 @@
 # Latency benchmarks (issue 7): multi-process IPC round trips, the criterion benches, and
 # (not yet) the whole loop; prints one combined table.
 #
-#   scripts/bench.sh [--quick] [--no-build] [--out DIR] [--no-criterion] [--only-criterion]
+#   scripts/bench.sh [--quick] [--no-build] [--out DIR] [--no-criterion] [--only-criterion] [--only-loop] [--no-loop]
 #                    [--ipc-args "ARGS"] [--criterion-args "ARGS"]
 #
 #  1. builds the release binaries (unless --no-build);
@@ -20,6 +20,7 @@ out="$here/runs/bench"
 quick=0
 build=1
 do_ipc=1
+do_loop=1
 do_criterion=1
 ipc_args=""
 criterion_args=""
@@ -29,7 +30,9 @@ while [ $# -gt 0 ]; do
     --no-build) build=0; shift ;;
     --out) out="$2"; shift 2 ;;
     --no-criterion) do_criterion=0; shift ;;
-    --only-criterion) do_ipc=0; shift ;;
+    --only-criterion) do_ipc=0; do_loop=0; shift ;;
+    --only-loop) do_ipc=0; do_criterion=0; shift ;;
+    --no-loop) do_loop=0; shift ;;
     --ipc-args) ipc_args="$2"; shift 2 ;;
     --criterion-args) criterion_args="$2"; shift 2 ;;
     -h|--help) sed -n '2,16p' "$0"; exit 0 ;;
@@ -100,16 +103,64 @@ if [ "$do_criterion" = 1 ]; then
 fi
 
 # ---- 3. whole loop ------------------------------------------------------------------------
-# ==== WHOLE LOOP (issue 7 §4) — NOT IMPLEMENTED YET; another engineer adds it here. ====
-# Plan: run scripts/supervise.sh on a reference scenario in realtime mode; the plant
-# records the loop latency (state send stamp → input received) in trajectory.csv's
-# `latency_us` column and the controller its solve time in controller.csv's `solve_us`;
-# overhead = latency − solve (matched by step). Variants: idle / CPU hog on the other core,
-# with / without the controller's real-time settings. Write "$out/loop.json" as
-#   {"rows": [{"case": "...", "n": N, "p50_us": .., "p90_us": .., "p99_us": .., "p999_us": .., "max_us": ..}]}
-# and the table below prints it. Until then the section says "not measured".
+# ==== WHOLE LOOP (issue 7 §4) ==========================================================
+# The UAV scenario in realtime mode (Ts = 10 ms, budget 6 ms) through the supervisor.
+# The plant records the loop latency (state send stamp → input received) in
+# trajectory.csv's `latency_us`, the controller its solve time in controller.csv's
+# `solve_us`; overhead = latency − solve of the same step = the three hops.
+# Cases: idle / a CPU hog pinned to CPU 1, each without and with the controller's
+# real-time settings (--cpu 0 --fifo 20).
 loop_json="$out/loop.json"
 rm -f "$loop_json"
+loop_secs="${LOOP_SECS:-8}"
+[ "$quick" = 1 ] && loop_secs=2
+if [ "$do_loop" = 1 ]; then
+  ldir="$out/loop"
+  mkdir -p "$ldir"
+  sc="$ldir/uav_realtime.toml"
+  sed -e "s/^duration_s = 130.0/duration_s = $loop_secs/" -e 's/^mode = "lockstep"/mode = "realtime"/' \
+      -e 's/^budget_ms = 40.0/budget_ms = 6.0/' -e "s#^map = \"maps/#map = \"$here/scenarios/maps/#" \
+      "$here/scenarios/uav_cluttered.toml" > "$sc"
+  : > "$ldir/cases.txt"
+  for case in idle hog idle+rt hog+rt; do
+    hog_pid=""
+    case "$case" in hog*) taskset -c 1 sh -c 'while :; do :; done' & hog_pid=$! ;; esac
+    args=""
+    case "$case" in *+rt) args="--cpu 0 --fifo 20" ;; esac
+    CONTROLLER_ARGS="$args" "$here/scripts/supervise.sh" "$sc" --out "$ldir/$case" --no-build --quiet \
+      --prefix "tmpc-bench/loop/$$/$case" >/dev/null 2>&1 || true
+    [ -n "$hog_pid" ] && kill "$hog_pid" 2>/dev/null
+    echo "$case $ldir/$case" >> "$ldir/cases.txt"
+  done
+  python3 - "$ldir/cases.txt" "$loop_json" <<'PY'
+import csv, json, sys
+rows = []
+def pct(v, p):
+    v = sorted(v)
+    if not v: return None
+    import math
+    return v[min(len(v), max(1, math.ceil(p * len(v)))) - 1]
+for line in open(sys.argv[1]):
+    case, d = line.split()
+    try:
+        solve = {int(r["seq"]): float(r["solve_us"]) for r in csv.DictReader(open(f"{d}/controller.csv"))}
+        lat, over = [], []
+        for r in csv.DictReader(open(f"{d}/trajectory.csv")):
+            if r["kind"] != "sample" or not r.get("latency_us") or not r.get("input_seq"):
+                continue
+            l = float(r["latency_us"]); lat.append(l)
+            s = solve.get(int(r["input_seq"]))
+            if s is not None: over.append(l - s)
+        summ = json.load(open(f"{d}/summary.json"))
+    except Exception as e:
+        rows.append({"case": case, "error": str(e)}); continue
+    for name, v in (("loop latency", lat), ("overhead (latency − solve)", over)):
+        rows.append({"case": f"{case}: {name}", "n": len(v), "p50_us": pct(v, .5), "p90_us": pct(v, .9),
+                     "p99_us": pct(v, .99), "p999_us": pct(v, .999), "max_us": max(v) if v else None,
+                     "deadline_misses": summ.get("deadline_misses"), "fallbacks": summ.get("fallbacks")})
+json.dump({"rows": rows}, open(sys.argv[2], "w"), indent=1)
+PY
+fi
 # ==== END WHOLE LOOP ====================================================================
 
 # ---- 4. one table ----------------------------------------------------------------------
@@ -167,7 +218,7 @@ rm -f "$loop_json"
   if [ -f "$loop_json" ]; then
     printf '%-44s %6s %9s %9s %9s %9s %9s\n' "case" "n" "p50" "p90" "p99" "p99.9" "max"
     jq -r '.rows[] | [.case, .n, .p50_us, .p90_us, .p99_us, .p999_us, .max_us] | @tsv' "$loop_json" |
-      awk -F'\t' '{ printf "%-44s %6s %9s %9s %9s %9s %9s\n", $1, $2, $3, $4, $5, $6, $7 }'
+      awk -F'\t' '{ printf "%-44s %6s %9.1f %9.1f %9.1f %9.1f %9.1f\n", $1, $2, $3, $4, $5, $6, $7 }'
   else
     echo "NOT MEASURED — the whole-loop benchmark is not implemented yet (see the marked section in scripts/bench.sh)."
   fi

@@ -84,7 +84,9 @@ common_args=(--scenario "$scenario" --prefix "$prefix" --out "$out")
 start() {
   local p="$1"
   case "$p" in
-    controller) "$bin/controller" "${common_args[@]}" 2>>"$out/controller.log" & ;;
+    # CONTROLLER_ARGS: extra flags, e.g. the real-time settings "--cpu 0 --fifo 20 --mlockall".
+    # shellcheck disable=SC2086
+    controller) "$bin/controller" "${common_args[@]}" ${CONTROLLER_ARGS:-} 2>>"$out/controller.log" & ;;
     lidar-sim) "$bin/lidar-sim" "${common_args[@]}" 2>>"$out/lidar-sim.log" & ;;
     plant)
       if [ ${#plant_cmd[@]} -gt 0 ]; then

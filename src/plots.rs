@@ -236,11 +236,17 @@ pub fn write_plots(
                 }
             };
             if let (Some(a), Some(b)) = (out_idx(i), out_idx(j)) {
-                let pts: Vec<(f64, f64)> = ctrl
-                    .iter()
-                    .filter(|c| c.y_a.len() > a.max(b))
-                    .map(|c| (c.y_a[a], c.y_a[b]))
-                    .collect();
+                // Thin the points so each dashed segment is long enough to show its dashes.
+                let min_step = 0.004 * ((x1 - x0).abs() + (y1 - y0).abs());
+                let mut pts: Vec<(f64, f64)> = Vec::new();
+                for c in ctrl.iter().filter(|c| c.y_a.len() > a.max(b)) {
+                    let p = (c.y_a[a], c.y_a[b]);
+                    if pts.last().is_none_or(|q: &(f64, f64)| {
+                        (p.0 - q.0).abs() + (p.1 - q.1).abs() >= min_step
+                    }) {
+                        pts.push(p);
+                    }
+                }
                 ch.draw_series(dashed(pts, COLORS[1]))
                     .map_err(e)?
                     .label("artificial output y_a")
