@@ -256,3 +256,63 @@ fn restart_policy_restarts_the_plant_without_restarting_the_controller() {
         assert!(e.as_f64().unwrap().abs() < 2e-3, "{s:#}");
     }
 }
+
+/// A plant swap: the Python plant is stopped mid-run and plant-sim takes over on the
+/// same prefix; the running controller carries on with the new plant (no restart).
+#[test]
+fn plant_swap_python_to_plant_sim_on_the_same_prefix() {
+    ensure_binaries();
+    let out = temp_out("fault-swap");
+    let ex = repo().join("examples/python_plant");
+    let sc = ex.join("scenario.toml");
+    let prefix = unique("fault-swap");
+    let args = |o: &Path| {
+        vec![
+            "--scenario".to_string(),
+            sc.display().to_string(),
+            "--prefix".into(),
+            prefix.clone(),
+            "--out".into(),
+            o.display().to_string(),
+        ]
+    };
+    let spawn = |prog: &Path, extra: &[&str], o: &Path, log: &str| -> Child {
+        Command::new(prog)
+            .args(extra)
+            .args(args(o))
+            .current_dir(&ex)
+            .env("IOX2_LOG_LEVEL", "Error")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(out.join(log)).expect("log"))
+            .spawn()
+            .expect("spawn")
+    };
+    let mut ctrl = spawn(&bin_dir().join("controller"), &[], &out, "controller.log");
+    let py_out = out.join("python");
+    std::fs::create_dir_all(&py_out).unwrap();
+    let mut py = spawn(Path::new("python3"), &["plant.py"], &py_out, "python.log");
+    wait_rows(&out.join("controller.csv"), 20, Duration::from_secs(60));
+    // Stop the Python plant hard (a graceful stop would publish FINAL and end the run),
+    // then swap in plant-sim on the same prefix.
+    kill9(py.id());
+    let _ = py.wait();
+    let before = rows(&out.join("controller.csv"));
+    let sim_out = out.join("plant-sim");
+    std::fs::create_dir_all(&sim_out).unwrap();
+    let mut sim = spawn(&bin_dir().join("plant-sim"), &[], &sim_out, "plant-sim.log");
+    let st = wait_limited(&mut sim, Duration::from_secs(120), "plant-sim");
+    assert!(st.success(), "plant-sim exit {st}");
+    // The controller answered the new plant's whole run, then exited on its FINAL state.
+    let st = wait_limited(&mut ctrl, Duration::from_secs(30), "controller");
+    assert!(st.success(), "controller exit {st}");
+    let c = read_json(&out.join("controller_summary.json"));
+    assert_eq!(c["plant_restarts"], 1, "{c:#}");
+    let after = rows(&out.join("controller.csv"));
+    let p = read_json(&sim_out.join("plant_summary.json"));
+    let steps = p["steps"].as_u64().unwrap_or(0) as usize;
+    assert!(
+        after >= before + steps,
+        "controller rows {before} → {after}, plant-sim steps {steps}"
+    );
+    assert_eq!(p["misses"], 0, "plant-sim was not served: {p:#}");
+}
