@@ -140,8 +140,13 @@ pub fn write_plots(
         .collect();
     let mut ys: Vec<(f64, Vec<f64>)> = Vec::with_capacity(all.len());
     let mut y = vec![0.0; ny];
+    let mut last_u: Vec<f64> = Vec::new();
     for r in &all {
-        model.output(&r.x, &r.u, &mut y);
+        model.output(
+            &r.x,
+            &crate::report::input_or_last(&r.u, &mut last_u),
+            &mut y,
+        );
         ys.push((r.t, y.clone()));
     }
     let mut written = Vec::new();
@@ -219,7 +224,20 @@ pub fn write_plots(
                     )
                     .map_err(e)?;
                 }
-                Safety::None => {}
+                Safety::KeepOut { outs, spheres, .. } if outs.len() >= 2 => {
+                    // Circles of the static spheres in the output plane (boxes are not drawn).
+                    for (c, r) in spheres {
+                        let pts: Vec<(f64, f64)> = (0..=100)
+                            .map(|k| {
+                                let a = 2.0 * std::f64::consts::PI * k as f64 / 100.0;
+                                (c[0] + r * a.cos(), c[1] + r * a.sin())
+                            })
+                            .collect();
+                        ch.draw_series(LineSeries::new(pts, BLACK.stroke_width(2)))
+                            .map_err(e)?;
+                    }
+                }
+                Safety::KeepOut { .. } | Safety::None => {}
             }
             ch.draw_series(LineSeries::new(
                 px.iter().copied().zip(py.iter().copied()),

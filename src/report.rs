@@ -150,6 +150,20 @@ pub fn read_controller(path: &Path) -> Result<Vec<CtrlRow>> {
     Ok(rows)
 }
 
+/// The applied input of a row, or the last finite one when the row has none (the
+/// final state is recorded without an input), so y = h(x, u) stays finite.
+pub fn input_or_last(u: &[f64], last: &mut Vec<f64>) -> Vec<f64> {
+    if u.iter().all(|v| v.is_finite()) {
+        last.clear();
+        last.extend_from_slice(u);
+        u.to_vec()
+    } else if last.len() == u.len() {
+        last.clone()
+    } else {
+        vec![0.0; u.len()]
+    }
+}
+
 /// p50 / p99 / max of a sample.
 #[derive(Debug, Clone, Copy, Serialize, Default)]
 pub struct Percentiles {
@@ -176,6 +190,9 @@ pub fn percentiles(v: &[f64]) -> Percentiles {
     }
 }
 
+/// A static keep-out box: (centre, half extents, rotation rows box → world).
+pub type StaticBox = (Vec<f64>, Vec<f64>, Vec<Vec<f64>>);
+
 /// The true admissible/forbidden geometry a run is judged against.
 pub enum Safety {
     /// Keep out of the map's obstacles; position = state indices.
@@ -195,6 +212,15 @@ pub enum Safety {
         shapes: Vec<[[f64; 2]; 2]>,
         /// Boundary points of the union.
         boundary: Vec<[f64; 2]>,
+    },
+    /// Keep out of static regions (spheres and boxes) on the avoidance outputs.
+    KeepOut {
+        /// Output indices used.
+        outs: Vec<usize>,
+        /// (centre, radius) of spheres.
+        spheres: Vec<(Vec<f64>, f64)>,
+        /// Boxes.
+        boxes: Vec<StaticBox>,
     },
     /// Nothing to check.
     None,
@@ -250,6 +276,35 @@ impl Safety {
                 });
             }
         }
+        let mut spheres = Vec::new();
+        let mut boxes = Vec::new();
+        for r in &s.controller.avoidance.regions {
+            match r {
+                Region::Sphere { center, radius, .. } => spheres.push((center.clone(), *radius)),
+                Region::Box {
+                    center,
+                    half_extents,
+                    rotation,
+                    ..
+                } => {
+                    let d = center.len();
+                    let rot = rotation.clone().unwrap_or_else(|| {
+                        (0..d)
+                            .map(|i| (0..d).map(|j| if i == j { 1.0 } else { 0.0 }).collect())
+                            .collect()
+                    });
+                    boxes.push((center.clone(), half_extents.clone(), rot));
+                }
+                _ => {}
+            }
+        }
+        if !spheres.is_empty() || !boxes.is_empty() {
+            return Ok(Safety::KeepOut {
+                outs,
+                spheres,
+                boxes,
+            });
+        }
         Ok(Safety::None)
     }
 
@@ -274,6 +329,34 @@ impl Safety {
                     .map(|b| ((b[0] - p[0]).powi(2) + (b[1] - p[1]).powi(2)).sqrt())
                     .fold(f64::INFINITY, f64::min);
                 if inside { dist } else { -dist }
+            }
+            Safety::KeepOut {
+                outs,
+                spheres,
+                boxes,
+            } => {
+                let p: Vec<f64> = outs.iter().map(|&o| y[o]).collect();
+                let mut best = f64::INFINITY;
+                for (c, r) in spheres {
+                    let d = p
+                        .iter()
+                        .zip(c)
+                        .map(|(a, b)| (a - b).powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    best = best.min(d - r);
+                }
+                for (c, h, rot) in boxes {
+                    // Local coordinates q = Rᵀ (p − c); exact signed distance to the box.
+                    let d: Vec<f64> = p.iter().zip(c).map(|(a, b)| a - b).collect();
+                    let e: Vec<f64> = (0..h.len())
+                        .map(|j| (0..d.len()).map(|i| rot[i][j] * d[i]).sum::<f64>().abs() - h[j])
+                        .collect();
+                    let outside = e.iter().map(|v| v.max(0.0).powi(2)).sum::<f64>().sqrt();
+                    let inside = e.iter().copied().fold(f64::NEG_INFINITY, f64::max).min(0.0);
+                    best = best.min(outside + inside);
+                }
+                best
             }
             Safety::None => f64::INFINITY,
         }
@@ -358,6 +441,7 @@ pub fn summarize(s: &Scenario, out: &Path, procs: &[ProcessStatus]) -> Result<Su
     let mut collisions = 0;
     let mut min_clear = f64::INFINITY;
     let mut y = vec![0.0; ny];
+    let mut last_u: Vec<f64> = Vec::new();
     let samples: Vec<&TrajRow> = traj.iter().filter(|r| r.sample).collect();
     // Target in force per sample time: from the controller telemetry (set-points can change).
     let mut target_at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
@@ -375,7 +459,11 @@ pub fn summarize(s: &Scenario, out: &Path, procs: &[ProcessStatus]) -> Result<Su
         if r.x.len() != model.nx() || r.u.len() != model.nu() {
             continue;
         }
-        model.output(&r.x, &r.u, &mut y);
+        model.output(
+            &r.x,
+            &crate::report::input_or_last(&r.u, &mut last_u),
+            &mut y,
+        );
         let c = safety.clearance(&r.x, &y);
         if c.is_finite() {
             min_clear = min_clear.min(c);
@@ -395,7 +483,11 @@ pub fn summarize(s: &Scenario, out: &Path, procs: &[ProcessStatus]) -> Result<Su
         if r.x.len() != model.nx() || r.u.len() != model.nu() {
             continue;
         }
-        model.output(&r.x, &r.u, &mut y);
+        model.output(
+            &r.x,
+            &crate::report::input_or_last(&r.u, &mut last_u),
+            &mut y,
+        );
         final_output.copy_from_slice(&y);
         let yt = target_at
             .range(..=r.seq)
