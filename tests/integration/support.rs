@@ -18,34 +18,71 @@ pub fn bin_dir() -> PathBuf {
         .to_path_buf()
 }
 
-/// Makes sure the other packages' release binaries the supervisor needs exist
-/// (`CARGO_BIN_EXE_*` only covers this package); builds them once if not.
+/// Newest modification time of the workspace's sources (`*.rs`, `Cargo.toml`).
+fn newest_source() -> std::time::SystemTime {
+    fn walk(dir: &Path, newest: &mut std::time::SystemTime) {
+        let Ok(rd) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in rd.flatten() {
+            let p = e.path();
+            let name = e.file_name();
+            if p.is_dir() {
+                if name != "target" && name != ".git" && name != "runs" {
+                    walk(&p, newest);
+                }
+            } else if (p.extension().is_some_and(|x| x == "rs") || name == "Cargo.toml")
+                && let Ok(t) = e.metadata().and_then(|m| m.modified())
+            {
+                *newest = (*newest).max(t);
+            }
+        }
+    }
+    let mut newest = std::time::SystemTime::UNIX_EPOCH;
+    walk(&repo(), &mut newest);
+    newest
+}
+
+/// Makes sure the release binaries the supervisor needs exist and are not older than
+/// the sources (`CARGO_BIN_EXE_*` only covers this package). `cargo test --workspace
+/// --release` builds them all (every process crate has integration tests), so CI never
+/// rebuilds here; a stale local tree gets one `cargo build`.
 pub fn ensure_binaries() {
     static ONCE: Mutex<bool> = Mutex::new(false);
     let mut done = ONCE.lock().unwrap_or_else(|e| e.into_inner());
     if *done {
         return;
     }
-    // Always ask cargo: a no-op when the binaries are fresh, a rebuild when a
-    // crate changed since (stale binaries would test old code).
     let dir = bin_dir();
     assert!(
         dir.ends_with("release"),
         "the supervisor runs release binaries; run the tests with --release ({})",
         dir.display()
     );
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let target = dir.parent().expect("target dir");
-    let st = Command::new(cargo)
-        .args(["build", "--release", "--workspace", "--bins", "-q"])
-        .current_dir(repo())
-        .env("CARGO_TARGET_DIR", target)
-        .status()
-        .expect("run cargo build");
-    assert!(
-        st.success(),
-        "cargo build --release --workspace --bins failed"
-    );
+    let newest = newest_source();
+    let stale: Vec<&str> = ["controller", "plant-sim", "lidar-sim", "tmpc-report"]
+        .into_iter()
+        .filter(|b| {
+            std::fs::metadata(dir.join(b))
+                .and_then(|m| m.modified())
+                .map_or(true, |t| t < newest)
+        })
+        .collect();
+    if !stale.is_empty() {
+        eprintln!("building release binaries (missing or stale: {stale:?})");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let target = dir.parent().expect("target dir");
+        let st = Command::new(cargo)
+            .args(["build", "--release", "--workspace", "--bins", "-q"])
+            .current_dir(repo())
+            .env("CARGO_TARGET_DIR", target)
+            .status()
+            .expect("run cargo build");
+        assert!(
+            st.success(),
+            "cargo build --release --workspace --bins failed"
+        );
+    }
     *done = true;
 }
 
