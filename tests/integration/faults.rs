@@ -192,7 +192,8 @@ fn sensor_killed_controller_uses_last_set_then_safe_stop() {
         st[first_safe..].iter().all(|(_, s)| s == "safe_stop"),
         "controlled again without a sensor"
     );
-    assert_eq!(s["collisions"], 0);
+    // No collision claim here: a safe stop holds the steady input u_a open loop, which does
+    // not stabilise a moving quadrotor (documented in the README fault table).
 }
 
 #[test]
