@@ -2,44 +2,14 @@
 //! mid-run, the supervisor's restart policy, and a plant swap on the same prefix.
 //! Every test has its own prefix and output dir.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::support::{bin_dir, ensure_binaries, read_json, repo, temp_out, unique, wait_limited};
-
-fn scenario_copy(name: &str, out: &Path, edits: &[(&str, &str)]) -> PathBuf {
-    let src = repo().join("scenarios").join(format!("{name}.toml"));
-    let mut text = std::fs::read_to_string(&src).expect("read scenario");
-    let maps = repo().join("scenarios/maps");
-    text = text.replace("map = \"maps/", &format!("map = \"{}/", maps.display()));
-    for (a, b) in edits {
-        assert!(text.contains(a), "edit `{a}` does not apply to {name}");
-        text = text.replace(a, b);
-    }
-    let dst = out.join(format!("{name}.toml"));
-    std::fs::write(&dst, text).expect("write scenario copy");
-    dst
-}
-
-fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Child {
-    Command::new("bash")
-        .arg(repo().join("scripts/supervise.sh"))
-        .arg(scenario)
-        .args([
-            "--out",
-            &out.display().to_string(),
-            "--prefix",
-            prefix,
-            "--no-build",
-            "--quiet",
-        ])
-        .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start supervisor")
-}
+use crate::support::{
+    bin_dir, ensure_binaries, read_json, repo, scenario_copy, supervise, temp_out, unique,
+    wait_limited,
+};
 
 /// Pid of the process whose executable is `exe` and whose arguments contain `prefix`.
 fn find_pid(exe: &str, prefix: &str) -> Option<u32> {

@@ -2,7 +2,7 @@
 //! unique iceoryx2 prefixes and output dirs, bounded waits.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitStatus};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -124,4 +124,38 @@ pub fn read_json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path)
         .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Writes a copy of a reference scenario with `edits` applied, its map path made absolute.
+pub fn scenario_copy(name: &str, out: &Path, edits: &[(&str, &str)]) -> PathBuf {
+    let src = repo().join("scenarios").join(format!("{name}.toml"));
+    let mut text = std::fs::read_to_string(&src).expect("read scenario");
+    let maps = repo().join("scenarios/maps");
+    text = text.replace("map = \"maps/", &format!("map = \"{}/", maps.display()));
+    for (a, b) in edits {
+        assert!(text.contains(a), "edit `{a}` does not apply to {name}");
+        text = text.replace(a, b);
+    }
+    let dst = out.join(format!("{name}.toml"));
+    std::fs::write(&dst, text).expect("write scenario copy");
+    dst
+}
+
+pub fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Child {
+    Command::new("bash")
+        .arg(repo().join("scripts/supervise.sh"))
+        .arg(scenario)
+        .args([
+            "--out",
+            &out.display().to_string(),
+            "--prefix",
+            prefix,
+            "--no-build",
+            "--quiet",
+        ])
+        .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start supervisor")
 }

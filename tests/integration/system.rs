@@ -9,44 +9,13 @@
 //! * a short realtime UAV run reports loop latency;
 //! * a set-point sent to a running controller is taken.
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::Command;
 use std::time::Duration;
 
-use crate::support::{bin_dir, ensure_binaries, read_json, repo, temp_out, unique, wait_limited};
-
-/// Writes a copy of a reference scenario with `edits` applied, its map path made absolute.
-fn scenario_copy(name: &str, out: &Path, edits: &[(&str, &str)]) -> PathBuf {
-    let src = repo().join("scenarios").join(format!("{name}.toml"));
-    let mut text = std::fs::read_to_string(&src).expect("read scenario");
-    let maps = repo().join("scenarios/maps");
-    text = text.replace("map = \"maps/", &format!("map = \"{}/", maps.display()));
-    for (a, b) in edits {
-        assert!(text.contains(a), "edit `{a}` does not apply to {name}");
-        text = text.replace(a, b);
-    }
-    let dst = out.join(format!("{name}.toml"));
-    std::fs::write(&dst, text).expect("write scenario copy");
-    dst
-}
-
-fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Child {
-    Command::new("bash")
-        .arg(repo().join("scripts/supervise.sh"))
-        .arg(scenario)
-        .args([
-            "--out",
-            &out.display().to_string(),
-            "--prefix",
-            prefix,
-            "--no-build",
-            "--quiet",
-        ])
-        .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("start supervisor")
-}
+use crate::support::{
+    bin_dir, ensure_binaries, read_json, scenario_copy, supervise, temp_out, unique, wait_limited,
+};
 
 fn run(scenario: &Path, out: &Path, name: &str, limit: Duration) -> serde_json::Value {
     ensure_binaries();
