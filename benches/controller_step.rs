@@ -69,29 +69,7 @@ fn record_states(s: &Scenario, steps: usize, obstacles: &ObstacleFn<'_>) -> Vec<
 
 /// `n` spheres of radius 2 about 3 m ahead of the UAV, towards the target.
 fn spheres_ahead(n: usize) -> impl Fn(&[f64], &[f64]) -> Vec<Obstacle> {
-    move |x: &[f64], t: &[f64]| {
-        let mut dir = [t[0] - x[0], t[1] - x[1], t[2] - x[2]];
-        let l = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2])
-            .sqrt()
-            .max(1e-9);
-        for v in dir.iter_mut() {
-            *v /= l;
-        }
-        (0..n)
-            .map(|i| {
-                let a = i as f64 * std::f64::consts::TAU / n.max(1) as f64;
-                let lat = if n == 1 { 0.0 } else { 1.5 };
-                Obstacle::sphere(
-                    [
-                        x[0] + 3.0 * dir[0] - lat * a.sin() * dir[1],
-                        x[1] + 3.0 * dir[1] + lat * a.sin() * dir[0],
-                        x[2] + 3.0 * dir[2] + lat * a.cos(),
-                    ],
-                    2.0,
-                )
-            })
-            .collect()
-    }
+    move |x: &[f64], t: &[f64]| controller::penalty::spheres_ahead(n, x, t)
 }
 
 struct Case {

@@ -223,3 +223,30 @@ pub fn pow_eps(v: f64, eps2: bool) -> f64 {
     let m = v.max(0.0);
     if eps2 { m * m } else { m }
 }
+
+/// Synthetic sensed obstacles for tests and benchmarks: `n` spheres of radius 2 m
+/// about 3 m ahead of the position `x[0..3]`, towards the target position `t[0..3]`,
+/// spread on a 1.5 m ring across the direction of travel (one sphere: on the line).
+pub fn spheres_ahead(n: usize, x: &[f64], t: &[f64]) -> Vec<common::msg::Obstacle> {
+    let mut dir = [t[0] - x[0], t[1] - x[1], t[2] - x[2]];
+    let l = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2])
+        .sqrt()
+        .max(1e-9);
+    for v in dir.iter_mut() {
+        *v /= l;
+    }
+    (0..n)
+        .map(|i| {
+            let a = i as f64 * std::f64::consts::TAU / n.max(1) as f64;
+            let lat = if n == 1 { 0.0 } else { 1.5 };
+            common::msg::Obstacle::sphere(
+                [
+                    x[0] + 3.0 * dir[0] - lat * a.sin() * dir[1],
+                    x[1] + 3.0 * dir[1] + lat * a.sin() * dir[0],
+                    x[2] + 3.0 * dir[2] + lat * a.cos(),
+                ],
+                2.0,
+            )
+        })
+        .collect()
+}
