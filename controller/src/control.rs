@@ -192,7 +192,7 @@ impl Controller {
                 StructuredQp::new(
                     &pb.qp,
                     StructuredOptions {
-                        tol: sc.qp_tol * 0.1,
+                        tol: sc.qp_tol,
                         max_iter: sc.qp_max_iter.max(60),
                     },
                 )

@@ -72,7 +72,12 @@
 //! Every buffer is allocated in [`StructuredQp::new`]; `update` and `solve`
 //! do not allocate (tested with a counting global allocator).
 
+use std::mem::MaybeUninit;
 use std::time::Instant;
+
+use faer::dyn_stack::MemStack;
+use faer::linalg::cholesky::ldlt::{self, factor::LdltRegularization};
+use faer::{MatMut, Par};
 
 use crate::qp::{QpData, QpError, QpOutcome, QpSolver, QpStatus};
 
@@ -98,6 +103,10 @@ const STATIC_REG: f64 = 1e-9;
 const DYN_EPS: f64 = 1e-13;
 const DYN_DELTA: f64 = 1e-7;
 const IR_MAX: usize = 3;
+/// Merit (max of relative residuals and gap) below which the KKT solves are refined.
+const REFINE_BELOW: f64 = 1e-4;
+/// Merit accepted as [`QpStatus::AlmostSolved`] when the iteration stalls or breaks down.
+const REDUCED_TOL: f64 = 1e-5;
 
 /// Block-tridiagonal-arrow LDLᵀ with dense stage blocks.
 #[derive(Debug, Clone)]
@@ -117,8 +126,10 @@ struct BlockLdl {
     gact: Vec<usize>,
     /// Offsets of G_k in `m`.
     goff: Vec<usize>,
-    /// True for a primal (positive-pivot) KKT position.
-    primal: Vec<bool>,
+    /// Expected pivot sign of each KKT position (+1 primal, −1 multiplier).
+    signs: Vec<i8>,
+    /// Scratch of the dense factorisation (allocated once).
+    stack: Vec<MaybeUninit<u8>>,
     /// All dense storage (column-major diagonal blocks, row-major E and G rows).
     m: Vec<f64>,
     /// Pivots.
@@ -140,37 +151,44 @@ impl BlockLdl {
         self.boff[k + 1] - self.boff[k]
     }
 
-    /// Dense LDLᵀ in place of the column-major n×n block at `off` (lower part used).
-    fn factor_dense(m: &mut [f64], n: usize, d: &mut [f64], primal: &[bool], n_dyn: &mut usize) {
-        for j in 0..n {
-            let mut p = m[j * n + j];
-            if primal[j] {
-                if p <= DYN_EPS {
-                    p = DYN_DELTA;
-                    *n_dyn += 1;
-                }
-            } else if p >= -DYN_EPS {
-                p = -DYN_DELTA;
+    /// Dense LDLᵀ in place of the column-major n×n block `m` (lower part used), with
+    /// faer's SIMD kernel and dynamic regularisation by expected pivot sign: on return
+    /// the strict lower part holds the unit L, `d` the pivots.
+    fn factor_dense(
+        m: &mut [f64],
+        n: usize,
+        d: &mut [f64],
+        signs: &[i8],
+        stack: &mut [MaybeUninit<u8>],
+        n_dyn: &mut usize,
+    ) {
+        if n == 0 {
+            return;
+        }
+        let a = MatMut::from_column_major_slice_mut(&mut m[..n * n], n, n);
+        let reg = LdltRegularization {
+            dynamic_regularization_signs: Some(signs),
+            dynamic_regularization_delta: DYN_DELTA,
+            dynamic_regularization_epsilon: DYN_EPS,
+        };
+        // With regularisation on, a zero pivot cannot occur; a failure would only
+        // leave pivots that the finiteness checks of the iteration catch.
+        if let Ok(info) = ldlt::factor::cholesky_in_place(
+            a,
+            reg,
+            Par::Seq,
+            MemStack::new(stack),
+            Default::default(),
+        ) {
+            *n_dyn += info.dynamic_regularization_count;
+        }
+        for (j, dj) in d.iter_mut().enumerate().take(n) {
+            let p = m[j * n + j];
+            // faer does not count the corrected negative pivots.
+            if signs[j] < 0 && p == -DYN_DELTA {
                 *n_dyn += 1;
             }
-            d[j] = p;
-            let inv = 1.0 / p;
-            let (head, tail) = m.split_at_mut((j + 1) * n);
-            let colj = &head[j * n..];
-            for l in j + 1..n {
-                let c = colj[l];
-                if c == 0.0 {
-                    continue;
-                }
-                let cl = c * inv;
-                let coll = &mut tail[(l - j - 1) * n..(l - j) * n];
-                for (a, b) in coll[l..n].iter_mut().zip(&colj[l..n]) {
-                    *a -= cl * b;
-                }
-            }
-            for v in &mut head[j * n + j + 1..(j + 1) * n] {
-                *v *= inv;
-            }
+            *dj = p;
         }
     }
 
@@ -264,16 +282,14 @@ impl BlockLdl {
                 }
             }
             let dk = self.doff[k];
-            {
-                let (mm, dd) = (&mut self.m, &mut self.d);
-                Self::factor_dense(
-                    &mut mm[dk..dk + n * n],
-                    n,
-                    &mut dd[b0..b0 + n],
-                    &self.primal[b0..b0 + n],
-                    &mut self.n_dyn,
-                );
-            }
+            Self::factor_dense(
+                &mut self.m[dk..dk + n * n],
+                n,
+                &mut self.d[b0..b0 + n],
+                &self.signs[b0..b0 + n],
+                &mut self.stack,
+                &mut self.n_dyn,
+            );
             for j in b0..b0 + n {
                 self.dinv[j] = 1.0 / self.d[j];
             }
@@ -315,12 +331,12 @@ impl BlockLdl {
             }
         }
         let g0 = self.boff[nb];
-        let (mm, dd) = (&mut self.m, &mut self.d);
         Self::factor_dense(
-            &mut mm[gd..gd + ng * ng],
+            &mut self.m[gd..gd + ng * ng],
             ng,
-            &mut dd[g0..g0 + ng],
-            &self.primal[g0..g0 + ng],
+            &mut self.d[g0..g0 + ng],
+            &self.signs[g0..g0 + ng],
+            &mut self.stack,
             &mut self.n_dyn,
         );
         for j in g0..g0 + ng {
@@ -483,6 +499,8 @@ pub struct StructuredQp {
     rc: Vec<f64>,
     /// Iterative-refinement steps taken in the last solve (diagnostics).
     pub ir_steps: u32,
+    /// Whether the KKT solves are refined (late iterations, where W is badly scaled).
+    refine: bool,
 }
 
 fn stage_of(l: &crate::qp::Layout, v: usize) -> Option<usize> {
@@ -766,6 +784,7 @@ impl StructuredQp {
             return Err(QpError("structured: problem too large".into()));
         }
         let nk = n + me;
+        let maxb = (0..=nb).map(|k| boff[k + 1] - boff[k]).max().unwrap_or(0);
         let erow_len = erow.len();
         let gact_len = gact.len();
         let ldl = BlockLdl {
@@ -777,7 +796,16 @@ impl StructuredQp {
             erp,
             gact,
             goff,
-            primal,
+            signs: primal.iter().map(|&p| if p { 1 } else { -1 }).collect(),
+            stack: vec![
+                MaybeUninit::uninit();
+                ldlt::factor::cholesky_in_place_scratch::<f64>(
+                    maxb,
+                    Par::Seq,
+                    Default::default()
+                )
+                .unaligned_bytes_required()
+            ],
             m: vec![0.0; total],
             d: vec![0.0; nk],
             dinv: vec![0.0; nk],
@@ -830,6 +858,7 @@ impl StructuredQp {
             tm: vec![0.0; m],
             rc: vec![0.0; mi],
             ir_steps: 0,
+            refine: true,
         })
     }
 
@@ -932,6 +961,9 @@ impl StructuredQp {
         }
         for r in 0..me {
             self.dy[r] = self.kv[self.kpos[n + r]];
+        }
+        if !self.refine && self.ldl.n_dyn == 0 {
+            return;
         }
         let rn = inf_norm(&self.rhs_z).max(inf_norm(&self.rhs_y));
         for _ in 0..IR_MAX {
@@ -1148,26 +1180,47 @@ impl QpSolver for StructuredQp {
     fn solve(&mut self, deadline: Option<Instant>) -> QpOutcome {
         let tol = self.opt.tol;
         self.ir_steps = 0;
+        self.refine = true;
         self.initial_point();
         let mut best = f64::INFINITY;
+        let mut since_best = 0u32;
         let status;
         let mut iters = 0u32;
         let mi = self.mi;
         loop {
             let r = self.residuals();
             if !(r.pres.is_finite() && r.dres.is_finite() && r.pobj.is_finite()) {
-                status = QpStatus::Failed;
+                status = if best <= REDUCED_TOL {
+                    QpStatus::AlmostSolved
+                } else {
+                    QpStatus::Failed
+                };
                 break;
             }
             let gap = (r.pobj - r.dobj).abs();
             let gap_rel = gap / 1f64.max(r.pobj.abs().min(r.dobj.abs()));
+            tracing::trace!(
+                iters,
+                pres = r.pres / r.pscale,
+                dres = r.dres / r.dscale,
+                gap,
+                gap_rel,
+                pobj = r.pobj,
+                n_dyn = self.ldl.n_dyn,
+                "structured IPM"
+            );
             let merit = (r.pres / r.pscale)
                 .max(r.dres / r.dscale)
                 .max(gap_rel.min(gap));
             if merit < best {
                 best = merit;
+                since_best = 0;
                 self.best_z.copy_from_slice(&self.z);
+            } else {
+                since_best += 1;
             }
+            // Refinement pays only once W = λ⊘s spans many decades.
+            self.refine = merit < REFINE_BELOW;
             if r.pres <= tol * r.pscale
                 && r.dres <= tol * r.dscale
                 && (gap <= tol || gap_rel <= tol)
@@ -1178,6 +1231,11 @@ impl QpSolver for StructuredQp {
             // primal infeasibility certificate
             if r.by < 0.0 && r.aty_norm <= 1e-7 * (-r.by) {
                 status = QpStatus::Infeasible;
+                break;
+            }
+            // Stalled at the accuracy floor: the best iterate is as good as it gets.
+            if since_best >= 3 && best <= REDUCED_TOL {
+                status = QpStatus::AlmostSolved;
                 break;
             }
             if iters >= self.opt.max_iter {
@@ -1255,6 +1313,7 @@ impl QpSolver for StructuredQp {
         if status == QpStatus::Solved {
             self.best_z.copy_from_slice(&self.z);
         }
+        tracing::trace!(?status, iters, refinements = self.ir_steps, "structured QP");
         QpOutcome {
             status,
             iterations: iters,
