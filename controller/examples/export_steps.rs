@@ -47,7 +47,7 @@ fn mat(m: &DMatrix<f64>) -> Value {
 
 fn keep_out(k: &KeepOut, d: usize) -> Value {
     let v = |a: &[f64; 3]| a[..d].to_vec();
-    let m = |a: &[[f64; 3]; 3]| -> Vec<Vec<f64>> { a[..d].iter().map(|r| v(r)).collect() };
+    let m = |a: &[[f64; 3]; 3]| -> Vec<Vec<f64>> { a[..d].iter().map(&v).collect() };
     match k {
         KeepOut::Sphere { c, r } => json!({"type": "sphere", "c": v(c), "r": r}),
         KeepOut::Ellipsoid { c, e } => json!({"type": "ellipsoid", "c": v(c), "e": m(e)}),
