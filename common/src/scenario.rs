@@ -641,7 +641,15 @@ pub struct SolverConfig {
     pub qp_tol: f64,
     /// Maximum interior-point iterations per QP. Default 50.
     pub qp_max_iter: u32,
-    /// L1 weight of the exact-penalty slacks on the terminal equality and state bounds. Default 1e5.
+    /// Warm start each QP from the last interior-point solution (previous SQP
+    /// iteration or previous step), with re-centred slacks and multipliers.
+    /// Used by the `structured` backend (Clarabel 0.11 has no warm start). Default true.
+    pub qp_warm_start: bool,
+    /// L1 weight ρ of the exact-penalty slacks on the terminal constraint, the state
+    /// bounds and the general rows. The soft problem equals the paper's hard one
+    /// only while ρ exceeds every multiplier of those constraints (about 2·κ·‖y_a − y_t‖;
+    /// up to 7e5 on the UAV map, measured with IPOPT): 1e5 relaxed the terminal
+    /// equality at every UAV step. Default 1e6.
     pub soft_weight: f64,
 }
 
@@ -653,7 +661,8 @@ impl Default for SolverConfig {
             sqp_tol: 1e-4,
             qp_tol: 1e-6,
             qp_max_iter: 50,
-            soft_weight: 1e5,
+            qp_warm_start: true,
+            soft_weight: 1e6,
         }
     }
 }

@@ -4,7 +4,7 @@
 //! ```text
 //! cargo build --release -p controller --example uav_step
 //! valgrind --tool=callgrind --toggle-collect='*Controller*step*' \
-//!     target/release/examples/uav_step [clarabel|structured] [steps] [budget_ms]
+//!     target/release/examples/uav_step [clarabel|structured] [steps] [budget_ms] [scenario.toml]
 //! ```
 //!
 //! Without valgrind it prints the wall-clock time of each step.
@@ -21,10 +21,11 @@ fn main() -> anyhow::Result<()> {
     let steps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(5);
     // Budget per step, ms (large under valgrind so the count covers whole solves).
     let budget_ms: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1000.0);
-    let path = concat!(
+    let default = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../scenarios/uav_cluttered.toml"
     );
+    let path = args.get(4).map_or(default, String::as_str);
     let mut s = Scenario::load(path)?;
     s.controller.solver.qp_backend = match backend {
         "structured" => QpBackend::Structured,

@@ -194,6 +194,7 @@ impl Controller {
                     StructuredOptions {
                         tol: sc.qp_tol,
                         max_iter: sc.qp_max_iter.max(60),
+                        warm_start: sc.qp_warm_start,
                     },
                 )
                 .map_err(|e| DesignError::Qp(e.to_string()))?,
@@ -530,6 +531,9 @@ impl Controller {
             if self.solver.update(&self.pb.qp).is_err() {
                 break;
             }
+            // The last QP (previous SQP iteration, or the previous step: at these sample
+            // times the unshifted point is close) is a good interior-point start.
+            self.solver.warm_start_next(sqp_iters > 0 || self.has_prev);
             let tq = Instant::now();
             let res = self.solver.solve(Some(qp_deadline));
             let dt = tq.elapsed();

@@ -283,6 +283,11 @@ pub trait QpSolver: Send {
     fn solve(&mut self, deadline: Option<Instant>) -> QpOutcome;
     /// The primal solution (or last iterate) of the last solve.
     fn solution(&self) -> &[f64];
+    /// Hint for the next [`QpSolver::solve`]: the QP changed little since the last
+    /// solve (the next SQP iteration of the same step), so a backend that can warm
+    /// start from the last primal–dual point may do so. Backends without a warm
+    /// start (Clarabel 0.11) ignore it.
+    fn warm_start_next(&mut self, _enable: bool) {}
 }
 
 /// Settings of the Clarabel backend.

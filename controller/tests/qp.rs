@@ -93,7 +93,9 @@ fn dense_solution(ctl: &Controller, x0: &[f64], yt: &[f64]) -> DVector<f64> {
 
 #[test]
 fn qp_matches_dense_condensed_formulation() {
-    let s = util::parse(DI2);
+    let mut s = util::parse(DI2);
+    // The comparison is of formulations, so solve tightly.
+    s.controller.solver.qp_tol = 1e-9;
     let mut ctl = Controller::from_scenario(&s).unwrap();
     let x0 = [0.1, -0.05, 0.0, 0.05];
     let yt = [0.3, 0.2];
@@ -130,7 +132,10 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
     if let Some(s) = uav_or_skip() {
         cases.push(s);
     }
-    for s in cases {
+    for mut s in cases {
+        // "Update equals rebuild" is checked at high accuracy: at 1e-6 the UAV QP is
+        // flat enough in (u, θ) that two correct solutions differ by 3e-4.
+        s.controller.solver.qp_tol = 1e-9;
         let mut ctl = Controller::from_scenario(&s).unwrap();
         let a0 = ctl.problem().qp.a.clone();
         let p0 = ctl.problem().qp.p.clone();
