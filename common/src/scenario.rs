@@ -620,10 +620,12 @@ impl Default for AvoidanceConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum QpBackend {
-    /// Clarabel interior point (the reference).
-    #[default]
+    /// Clarabel interior point (the reference; no warm start in 0.11).
     Clarabel,
-    /// Structure-exploiting interior point (block-tridiagonal-arrow LDLᵀ over stages).
+    /// Structure-exploiting interior point (block-tridiagonal-arrow LDLᵀ over
+    /// stages, equilibrated, warm-started). The default: same cost per
+    /// iteration as Clarabel here, half the iterations or fewer.
+    #[default]
     Structured,
 }
 
@@ -631,7 +633,7 @@ pub enum QpBackend {
 #[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverConfig {
-    /// QP backend. Default `clarabel`.
+    /// QP backend. Default `structured`.
     pub qp_backend: QpBackend,
     /// Maximum SQP (convexify-and-solve) iterations per step. Default 3.
     pub max_sqp_iters: u32,
@@ -656,7 +658,7 @@ pub struct SolverConfig {
 impl Default for SolverConfig {
     fn default() -> Self {
         SolverConfig {
-            qp_backend: QpBackend::Clarabel,
+            qp_backend: QpBackend::Structured,
             max_sqp_iters: 3,
             sqp_tol: 1e-4,
             qp_tol: 1e-6,

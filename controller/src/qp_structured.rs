@@ -72,12 +72,7 @@
 //! Every buffer is allocated in [`StructuredQp::new`]; `update` and `solve`
 //! do not allocate (tested with a counting global allocator).
 
-use std::mem::MaybeUninit;
 use std::time::Instant;
-
-use faer::dyn_stack::MemStack;
-use faer::linalg::cholesky::ldlt::{self, factor::LdltRegularization};
-use faer::{MatMut, Par};
 
 use crate::qp::{QpData, QpError, QpOutcome, QpSolver, QpStatus};
 
@@ -116,10 +111,21 @@ const WARM_MU_FACTOR: f64 = 10.0;
 /// Warm start: absolute complementarity floor.
 const WARM_MU_MIN: f64 = 1e-8;
 /// Ruiz equilibration passes.
-const RUIZ_ITERS: usize = 10;
+const RUIZ_ITERS: usize = 4;
 /// Bounds of the equilibration factors.
 const SCALE_MIN: f64 = 1e-4;
 const SCALE_MAX: f64 = 1e4;
+
+/// Where the diagonal blocks sit in the dense KKT storage.
+#[derive(Debug, Clone)]
+struct BlockShape {
+    /// Offset of each diagonal block (stage blocks, then the global block).
+    doff: Vec<usize>,
+    /// Size of each diagonal block.
+    bsz: Vec<usize>,
+    /// Start of the E and G storage (after the diagonal blocks).
+    tail: usize,
+}
 
 /// Block-tridiagonal-arrow LDLᵀ with dense stage blocks.
 #[derive(Debug, Clone)]
@@ -141,8 +147,6 @@ struct BlockLdl {
     goff: Vec<usize>,
     /// Expected pivot sign of each KKT position (+1 primal, −1 multiplier).
     signs: Vec<i8>,
-    /// Scratch of the dense factorisation (allocated once).
-    stack: Vec<MaybeUninit<u8>>,
     /// All dense storage (column-major diagonal blocks, row-major E and G rows).
     m: Vec<f64>,
     /// Pivots.
@@ -164,44 +168,45 @@ impl BlockLdl {
         self.boff[k + 1] - self.boff[k]
     }
 
-    /// Dense LDLᵀ in place of the column-major n×n block `m` (lower part used), with
-    /// faer's SIMD kernel and dynamic regularisation by expected pivot sign: on return
-    /// the strict lower part holds the unit L, `d` the pivots.
-    fn factor_dense(
-        m: &mut [f64],
-        n: usize,
-        d: &mut [f64],
-        signs: &[i8],
-        stack: &mut [MaybeUninit<u8>],
-        n_dyn: &mut usize,
-    ) {
-        if n == 0 {
-            return;
-        }
-        let a = MatMut::from_column_major_slice_mut(&mut m[..n * n], n, n);
-        let reg = LdltRegularization {
-            dynamic_regularization_signs: Some(signs),
-            dynamic_regularization_delta: DYN_DELTA,
-            dynamic_regularization_epsilon: DYN_EPS,
-        };
-        // With regularisation on, a zero pivot cannot occur; a failure would only
-        // leave pivots that the finiteness checks of the iteration catch.
-        if let Ok(info) = ldlt::factor::cholesky_in_place(
-            a,
-            reg,
-            Par::Seq,
-            MemStack::new(stack),
-            Default::default(),
-        ) {
-            *n_dyn += info.dynamic_regularization_count;
-        }
-        for (j, dj) in d.iter_mut().enumerate().take(n) {
-            let p = m[j * n + j];
-            // faer does not count the corrected negative pivots.
-            if signs[j] < 0 && p == -DYN_DELTA {
+    /// Dense LDLᵀ in place of the column-major n×n block `m` (lower part used),
+    /// left-looking: column j is updated by the finished columns k < j with
+    /// L\[j,k\] ≠ 0 (one axpy each, so the sparse slack columns placed first in
+    /// the block cost almost nothing), then its pivot is taken with dynamic
+    /// regularisation by expected sign. On return the strict lower part holds
+    /// the unit L, `d` the pivots.
+    fn factor_dense(m: &mut [f64], n: usize, d: &mut [f64], signs: &[i8], n_dyn: &mut usize) {
+        let m = &mut m[..n * n];
+        let d = &mut d[..n];
+        for j in 0..n {
+            let (done, rest) = m.split_at_mut(j * n);
+            let colj = &mut rest[j..n];
+            for k in 0..j {
+                let ljk = done[k * n + j];
+                if ljk == 0.0 {
+                    continue;
+                }
+                let wk = ljk * d[k];
+                let colk = &done[k * n + j..(k + 1) * n];
+                for (a, b) in colj.iter_mut().zip(colk) {
+                    *a -= wk * b;
+                }
+            }
+            let mut p = colj[0];
+            if signs[j] > 0 {
+                if p <= DYN_EPS {
+                    p = DYN_DELTA;
+                    *n_dyn += 1;
+                }
+            } else if p >= -DYN_EPS {
+                p = -DYN_DELTA;
                 *n_dyn += 1;
             }
-            *dj = p;
+            d[j] = p;
+            colj[0] = p;
+            let inv = 1.0 / p;
+            for v in &mut colj[1..] {
+                *v *= inv;
+            }
         }
     }
 
@@ -300,7 +305,6 @@ impl BlockLdl {
                 n,
                 &mut self.d[b0..b0 + n],
                 &self.signs[b0..b0 + n],
-                &mut self.stack,
                 &mut self.n_dyn,
             );
             for j in b0..b0 + n {
@@ -349,7 +353,6 @@ impl BlockLdl {
             ng,
             &mut self.d[g0..g0 + ng],
             &self.signs[g0..g0 + ng],
-            &mut self.stack,
             &mut self.n_dyn,
         );
         for j in g0..g0 + ng {
@@ -492,6 +495,8 @@ pub struct StructuredQp {
     kpos: Vec<usize>,
     ldl: BlockLdl,
     base: Vec<f64>,
+    /// Offsets and sizes of the diagonal blocks in the KKT storage (for the copy of `base`).
+    ldl_shape: BlockShape,
     /// Destination of each nonzero of P in the KKT storage.
     p_dest: Vec<u32>,
     /// Destination and value of the static regularisation.
@@ -827,9 +832,13 @@ impl StructuredQp {
             return Err(QpError("structured: problem too large".into()));
         }
         let nk = n + me;
-        let maxb = (0..=nb).map(|k| boff[k + 1] - boff[k]).max().unwrap_or(0);
         let erow_len = erow.len();
         let gact_len = gact.len();
+        let ldl_shape = BlockShape {
+            doff: doff.clone(),
+            bsz: (0..=nb).map(|k| boff[k + 1] - boff[k]).collect(),
+            tail: doff[nb] + (boff[nb + 1] - boff[nb]).pow(2),
+        };
         let ldl = BlockLdl {
             nb,
             boff,
@@ -840,15 +849,6 @@ impl StructuredQp {
             gact,
             goff,
             signs: primal.iter().map(|&p| if p { 1 } else { -1 }).collect(),
-            stack: vec![
-                MaybeUninit::uninit();
-                ldlt::factor::cholesky_in_place_scratch::<f64>(
-                    maxb,
-                    Par::Seq,
-                    Default::default()
-                )
-                .unaligned_bytes_required()
-            ],
             m: vec![0.0; total],
             d: vec![0.0; nk],
             dinv: vec![0.0; nk],
@@ -882,6 +882,7 @@ impl StructuredQp {
             kpos,
             ldl,
             base,
+            ldl_shape,
             p_dest,
             reg_dest,
             eq_dest,
@@ -1058,7 +1059,18 @@ impl StructuredQp {
     /// Assembles and factorises the reduced KKT matrix for the current W.
     fn assemble_factor(&mut self) {
         let m = &mut self.ldl.m;
-        m.copy_from_slice(&self.base);
+        // Only the lower triangles of the diagonal blocks are ever read: copy
+        // those column by column, and E and G (stored after them) in one go.
+        let ldl = &self.ldl_shape;
+        for (k, &off) in ldl.doff.iter().enumerate() {
+            let nb = ldl.bsz[k];
+            for c in 0..nb {
+                let a = off + c * nb + c;
+                let b = off + (c + 1) * nb;
+                m[a..b].copy_from_slice(&self.base[a..b]);
+            }
+        }
+        m[ldl.tail..].copy_from_slice(&self.base[ldl.tail..]);
         for &(d, t) in &self.eq_dest {
             m[d as usize] += self.a_nzval[t as usize];
         }
