@@ -108,8 +108,12 @@ fi
 # The plant records the loop latency (state send stamp → input received) in
 # trajectory.csv's `latency_us`, the controller its solve time in controller.csv's
 # `solve_us`; overhead = latency − solve of the same step = the three hops.
-# Cases: idle / a CPU hog pinned to CPU 1, each without and with the controller's
-# real-time settings (--cpu 0 --fifo 20).
+# Cases: idle / a CPU hog pinned to CPU 1, each with the supervisor's realtime
+# defaults (PM QoS held by the controller, plant SCHED_FIFO 30, controller SCHED_FIFO 20,
+# lidar-sim nice 10) and without any of them ("plain": RT_SCHED=0, --no-pm-qos).
+# The split rows: state hop (controller wake − state stamp, controller_summary.json),
+# input hop (plant receive − input stamp, plant_summary.json) and the controller's
+# residence outside the solve.
 loop_json="$out/loop.json"
 rm -f "$loop_json"
 loop_secs="${LOOP_SECS:-8}"
@@ -122,13 +126,15 @@ if [ "$do_loop" = 1 ]; then
       -e 's/^budget_ms = 40.0/budget_ms = 6.0/' -e "s#^map = \"maps/#map = \"$here/scenarios/maps/#" \
       "$here/scenarios/uav_cluttered.toml" > "$sc"
   : > "$ldir/cases.txt"
-  for case in idle hog idle+rt hog+rt; do
+  for case in plain hog+plain default hog+default; do
     hog_pid=""
     case "$case" in hog*) taskset -c 1 sh -c 'while :; do :; done' & hog_pid=$! ;; esac
-    args=""
-    case "$case" in *+rt) args="--cpu 0 --fifo 20" ;; esac
-    CONTROLLER_ARGS="$args" "$here/scripts/supervise.sh" "$sc" --out "$ldir/$case" --no-build --quiet \
-      --prefix "tmpc-bench/loop/$$/$case" >/dev/null 2>&1 || true
+    case "$case" in
+      *plain) RT_SCHED=0 CONTROLLER_ARGS="--no-pm-qos" "$here/scripts/supervise.sh" "$sc" --out "$ldir/$case" \
+                --no-build --quiet --prefix "tmpc-bench/loop/$$/$case" >/dev/null 2>&1 || true ;;
+      *) "$here/scripts/supervise.sh" "$sc" --out "$ldir/$case" --no-build --quiet \
+           --prefix "tmpc-bench/loop/$$/$case" >/dev/null 2>&1 || true ;;
+    esac
     [ -n "$hog_pid" ] && kill "$hog_pid" 2>/dev/null
     echo "$case $ldir/$case" >> "$ldir/cases.txt"
   done
@@ -154,10 +160,17 @@ for line in open(sys.argv[1]):
         summ = json.load(open(f"{d}/summary.json"))
     except Exception as e:
         rows.append({"case": case, "error": str(e)}); continue
+    ctl = json.load(open(f"{d}/controller_summary.json"))
+    plant = json.load(open(f"{d}/plant_summary.json"))
     for name, v in (("loop latency", lat), ("overhead (latency − solve)", over)):
         rows.append({"case": f"{case}: {name}", "n": len(v), "p50_us": pct(v, .5), "p90_us": pct(v, .9),
                      "p99_us": pct(v, .99), "p999_us": pct(v, .999), "max_us": max(v) if v else None,
                      "deadline_misses": summ.get("deadline_misses"), "fallbacks": summ.get("fallbacks")})
+    for name, p in (("  state hop", ctl.get("state_hop_us")), ("  residence outside the solve", ctl.get("residence_us")),
+                    ("  input hop", plant.get("input_hop_us"))):
+        if p:
+            rows.append({"case": f"{case}: {name}", "n": p.get("n", len(lat)), "p50_us": p.get("p50"),
+                         "p90_us": p.get("p90"), "p99_us": p.get("p99"), "p999_us": None, "max_us": p.get("max")})
 json.dump({"rows": rows}, open(sys.argv[2], "w"), indent=1)
 PY
 fi
@@ -217,8 +230,10 @@ fi
   echo "---- 3. whole loop in realtime mode (state send → input at plant; µs) ----"
   if [ -f "$loop_json" ]; then
     printf '%-44s %6s %9s %9s %9s %9s %9s\n' "case" "n" "p50" "p90" "p99" "p99.9" "max"
-    jq -r '.rows[] | [.case, .n, .p50_us, .p90_us, .p99_us, .p999_us, .max_us] | @tsv' "$loop_json" |
-      awk -F'\t' '{ printf "%-44s %6s %9.1f %9.1f %9.1f %9.1f %9.1f\n", $1, $2, $3, $4, $5, $6, $7 }'
+    jq -r 'def f: if . == null then "-" else (. * 10 | round / 10 | tostring) end;
+           .rows[] | [.case, (.n // "-" | tostring), (.p50_us | f), (.p90_us | f), (.p99_us | f), (.p999_us | f), (.max_us | f)]
+           | @tsv' "$loop_json" |
+      awk -F'\t' '{ printf "%-44s %6s %9s %9s %9s %9s %9s\n", $1, $2, $3, $4, $5, $6, $7 }'
   else
     echo "NOT MEASURED — the whole-loop benchmark is not implemented yet (see the marked section in scripts/bench.sh)."
   fi

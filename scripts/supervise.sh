@@ -81,18 +81,38 @@ max_restarts="$(sed -n '/^\[run\]/,/^\[/{s/^max_restarts *= *\([0-9]*\).*/\1/p}'
 [ -n "$max_restarts" ] || max_restarts=3
 
 common_args=(--scenario "$scenario" --prefix "$prefix" --out "$out")
+
+# Real-time scheduling in realtime mode (measured on the 2-core reference VM, see
+# README "Whole loop"): the plant runs SCHED_FIFO 30 and the controller SCHED_FIFO 20
+# (above everything else, the plant first: its tick and its input wake-up are the
+# loop's edges), lidar-sim at nice 10 (its ray casts must not delay either). Each
+# falls back to the default scheduler with a warning where not permitted.
+# RT_SCHED=0 disables it; CONTROLLER_ARGS replaces the controller's flags.
+mode="$(sed -n 's/^run: mode=\([a-z]*\).*/\1/p' "$out/check.txt")"
+plant_wrap=()
+lidar_wrap=()
+controller_args="${CONTROLLER_ARGS-}"
+if [ "$mode" = realtime ] && [ "${RT_SCHED:-1}" != 0 ]; then
+  if chrt -f 30 true 2>/dev/null; then
+    plant_wrap=(chrt -f 30)
+  else
+    say "warning: SCHED_FIFO not permitted; the plant runs with the default scheduler"
+  fi
+  lidar_wrap=(nice -n 10)
+  [ -n "${CONTROLLER_ARGS+x}" ] || controller_args="--fifo 20"
+fi
 start() {
   local p="$1"
   case "$p" in
     # CONTROLLER_ARGS: extra flags, e.g. the real-time settings "--cpu 0 --fifo 20 --mlockall".
     # shellcheck disable=SC2086
-    controller) "$bin/controller" "${common_args[@]}" ${CONTROLLER_ARGS:-} 2>>"$out/controller.log" & ;;
-    lidar-sim) "$bin/lidar-sim" "${common_args[@]}" 2>>"$out/lidar-sim.log" & ;;
+    controller) "$bin/controller" "${common_args[@]}" $controller_args 2>>"$out/controller.log" & ;;
+    lidar-sim) "${lidar_wrap[@]}" "$bin/lidar-sim" "${common_args[@]}" 2>>"$out/lidar-sim.log" & ;;
     plant)
       if [ ${#plant_cmd[@]} -gt 0 ]; then
-        (cd "$(dirname "$scenario")" && exec "${plant_cmd[@]}" "${common_args[@]}") 2>>"$out/plant.log" &
+        (cd "$(dirname "$scenario")" && exec "${plant_wrap[@]}" "${plant_cmd[@]}" "${common_args[@]}") 2>>"$out/plant.log" &
       else
-        "$bin/plant-sim" "${common_args[@]}" 2>>"$out/plant.log" &
+        "${plant_wrap[@]}" "$bin/plant-sim" "${common_args[@]}" 2>>"$out/plant.log" &
       fi ;;
   esac
   pid[$p]=$!

@@ -81,6 +81,12 @@ struct RunArgs {
     /// Lock all memory (mlockall).
     #[arg(long)]
     mlockall: bool,
+    /// Do not hold a PM QoS request (`/dev/cpu_dma_latency` = 0) in realtime mode.
+    /// By default the controller holds it for its lifetime: it keeps idle CPUs out of
+    /// deep idle states and halves the wake-up latency of both loop hops on the
+    /// reference VM (100 Hz round trip p50 46 → 16 µs, p99 151 → 78 µs).
+    #[arg(long)]
+    no_pm_qos: bool,
 }
 
 fn init_logs(iox_default: LogLevel) {
@@ -129,10 +135,34 @@ fn realtime_settings(a: &RunArgs) {
     }
 }
 
+/// Holds a PM QoS CPU-latency request of 0 µs while alive (the kernel drops it when the
+/// file is closed). `None`, with a warning, where it is not permitted.
+fn pm_qos_request() -> Option<File> {
+    use std::io::Write;
+    let open = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency");
+    match open.and_then(|mut f| f.write_all(&0i32.to_ne_bytes()).map(|()| f)) {
+        Ok(f) => {
+            tracing::info!("PM QoS: cpu_dma_latency = 0 µs held");
+            Some(f)
+        }
+        Err(e) => {
+            tracing::warn!(err = %e, "PM QoS request (/dev/cpu_dma_latency) not permitted; continuing");
+            None
+        }
+    }
+}
+
 fn check(path: &Path) -> Result<()> {
     let s = Scenario::load(path)?;
     let report = controller::control::check_scenario(&s)?;
     println!("OK {}", path.display());
+    let mode = match s.run.mode {
+        RunMode::Lockstep => "lockstep",
+        RunMode::Realtime => "realtime",
+    };
+    println!("run: mode={mode} ts={} s", s.controller.ts);
     println!("{report}");
     Ok(())
 }
@@ -195,6 +225,9 @@ fn run(a: &RunArgs) -> Result<()> {
     }
     tracing::info!(scenario = %path.display(), %prefix, budget_ms = rt.budget().as_secs_f64() * 1e3, "controller designed");
     realtime_settings(a);
+    let _pm_qos = (s.run.mode == RunMode::Realtime && !a.no_pm_qos)
+        .then(pm_qos_request)
+        .flatten();
 
     let node = create_node(&node_name("controller", &prefix))?;
     let lidar_node = node_name("lidar", &prefix);
@@ -235,6 +268,12 @@ fn run(a: &RunArgs) -> Result<()> {
     std::fs::write(out.join(".ready-controller"), b"ready\n").context("write ready file")?;
     tracing::info!("ready");
 
+    // Loop timing split (allocated once; recorded while capacity lasts): the state
+    // hop (controller wake − State.stamp_ns) and the residence outside the solve
+    // (input send − wake − solve time).
+    let cap = (s.run.duration_s / s.controller.ts) as usize + 16;
+    let mut state_hop_us: Vec<f64> = Vec::with_capacity(cap);
+    let mut residence_us: Vec<f64> = Vec::with_capacity(cap);
     let lockstep = s.run.mode == RunMode::Lockstep;
     let obstacle_wait = if lockstep {
         Duration::from_secs(2)
@@ -270,6 +309,7 @@ fn run(a: &RunArgs) -> Result<()> {
         let Some(st) = state_rx.latest()? else {
             continue;
         };
+        let t_wake = monotonic_ns();
         // Lockstep: the obstacle set for this very state must be used.
         // A dead sensor (iceoryx2 dead-node detection) is not waited for: the last set
         // is used until it is too stale, then the step is a safe stop.
@@ -297,6 +337,11 @@ fn run(a: &RunArgs) -> Result<()> {
             Some(Answer::Fresh(mut input, mut tel)) => {
                 input.stamp_ns = monotonic_ns();
                 input_tx.send(&input)?;
+                if state_hop_us.len() < cap && st.stamp_ns != 0 && st.stamp_ns <= t_wake {
+                    state_hop_us.push((t_wake - st.stamp_ns) as f64 * 1e-3);
+                    let stay = input.stamp_ns.saturating_sub(t_wake);
+                    residence_us.push(stay.saturating_sub(tel.solve_ns) as f64 * 1e-3);
+                }
                 tel.stamp_ns = monotonic_ns();
                 tel_tx.send(&tel)?;
                 rec.record(st.t_sim_ns as f64 * 1e-9, rt.last_staleness(), &input, &tel)?;
@@ -311,9 +356,14 @@ fn run(a: &RunArgs) -> Result<()> {
     }
     rec.flush()?;
     let c = *rt.counters();
+    let mut summary = serde_json::to_value(c)?;
+    if let Some(m) = summary.as_object_mut() {
+        m.insert("state_hop_us".into(), percentiles(&mut state_hop_us));
+        m.insert("residence_us".into(), percentiles(&mut residence_us));
+    }
     std::fs::write(
         out.join("controller_summary.json"),
-        serde_json::to_string_pretty(&c)? + "\n",
+        serde_json::to_string_pretty(&summary)? + "\n",
     )?;
     tracing::info!(?c, "controller done");
     Ok(())
@@ -396,4 +446,14 @@ fn main() -> ExitCode {
             ExitCode::from(1)
         }
     }
+}
+
+/// p50 / p90 / p99 / max of `v` (sorted in place) as JSON; null when empty.
+fn percentiles(v: &mut [f64]) -> serde_json::Value {
+    if v.is_empty() {
+        return serde_json::Value::Null;
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    serde_json::json!({"p50": q(0.5), "p90": q(0.9), "p99": q(0.99), "max": v[v.len() - 1]})
 }

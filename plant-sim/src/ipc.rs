@@ -29,8 +29,8 @@ use iceoryx2::prelude::*;
 
 use crate::record::{EndReason, Percentiles, PlantSummary, TrajectoryWriter};
 use crate::run::{
-    Link, LockstepConfig, LoopStats, RunError, Wake, apply, finish, latency_now_us,
-    record_and_advance, run_lockstep, state_msg, total_steps,
+    Link, LockstepConfig, LoopStats, RunError, Wake, apply, finish, note_input, record_and_advance,
+    run_lockstep, state_msg, total_steps,
 };
 use crate::sim::Simulator;
 
@@ -271,10 +271,7 @@ pub fn realtime_ipc<W: Write>(
         if inputs {
             ports.input.for_each(|inp| {
                 stats.inputs_received += 1;
-                let lat = latency_now_us(inp);
-                if let Some(l) = lat {
-                    stats.latency_us.push(l);
-                }
+                let lat = note_input(&mut stats, inp);
                 newest = Some((*inp, lat));
             })?;
         }
@@ -357,6 +354,7 @@ pub fn summarize(sc: &Scenario, sim: &Simulator, stats: &mut LoopStats) -> Plant
         overruns: stats.overruns,
         jitter_us: Percentiles::of(&mut stats.jitter_us),
         latency_us: Percentiles::of(&mut stats.latency_us),
+        input_hop_us: Percentiles::of(&mut stats.input_hop_us),
         controller_lost: stats.controller_dead_reported,
         final_state: sim.state().to_vec(),
     }

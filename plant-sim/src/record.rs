@@ -170,6 +170,10 @@ pub struct PlantSummary {
     pub jitter_us: Option<Percentiles>,
     /// Loop latency (plant receive time − Input.state_stamp_ns) of every input received, µs.
     pub latency_us: Option<Percentiles>,
+    /// Last hop of the loop (plant receive − `Input.stamp_ns`, the controller's send time) of
+    /// every input received, µs: the loop latency minus this is the state hop plus the
+    /// controller's residence time.
+    pub input_hop_us: Option<Percentiles>,
     /// The controller process was detected dead (iceoryx2 dead-node detection) during the run.
     pub controller_lost: bool,
     /// Final true state.

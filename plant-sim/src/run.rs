@@ -109,6 +109,8 @@ pub struct LoopStats {
     pub overruns: u64,
     /// Loop latency of every received input, µs.
     pub latency_us: Vec<f64>,
+    /// Last hop of every received input (plant receive − `Input.stamp_ns`), µs.
+    pub input_hop_us: Vec<f64>,
     /// Tick lateness against the grid, µs (realtime).
     pub jitter_us: Vec<f64>,
     /// The divergence, if the state blew up.
@@ -141,6 +143,19 @@ pub(crate) fn latency_now_us(inp: &Input) -> Option<f64> {
     let now = monotonic_ns();
     (inp.state_stamp_ns != 0 && inp.state_stamp_ns <= now)
         .then(|| (now - inp.state_stamp_ns) as f64 * 1e-3)
+}
+
+/// Records the loop latency and the input hop of a received input; returns the latency.
+pub(crate) fn note_input(stats: &mut LoopStats, inp: &Input) -> Option<f64> {
+    let now = monotonic_ns();
+    if inp.stamp_ns != 0 && inp.stamp_ns <= now {
+        stats.input_hop_us.push((now - inp.stamp_ns) as f64 * 1e-3);
+    }
+    let lat = latency_now_us(inp);
+    if let Some(l) = lat {
+        stats.latency_us.push(l);
+    }
+    lat
 }
 
 /// Applies a received input (validated with [`Input::check`]) and returns its flags.
@@ -250,10 +265,7 @@ pub fn run_lockstep<L: Link, W: Write>(
         loop {
             link.drain(&mut |inp: &Input| {
                 stats.inputs_received += 1;
-                let lat = latency_now_us(inp);
-                if let Some(l) = lat {
-                    stats.latency_us.push(l);
-                }
+                let lat = note_input(&mut stats, inp);
                 if inp.seq == k {
                     if answer.is_none() {
                         answer = Some((*inp, lat));
