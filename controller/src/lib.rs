@@ -44,6 +44,10 @@
 //!   terminal row. For ρ above the dual norm of the multipliers the soft problem
 //!   has the same solution as the hard one; otherwise every step stays solvable
 //!   against a mismatched plant, and [`StepOutcome::slack_active`] reports it.
+//!   The multipliers of the terminal equality grow like 2κ‖y_a − y_t‖: on the
+//!   UAV map IPOPT's reach 7.1e5, so the default ρ is 1e6 (with 1e5 the
+//!   terminal equality was relaxed at every UAV step; with 1e6 the slacks are
+//!   active at 0.08 % of the steps of the 130 s run).
 //!   The inputs and λZ_s are hard (always feasible).
 //!
 //! ## The solver: sequential convex programming (module [`control`])
@@ -68,17 +72,26 @@
 //! * **Fixed sparsity.** Rows for `max_sensed` obstacles (and every static
 //!   region) at every output point are allocated once; unused rows read
 //!   0·y − s ≤ 0. Per step only q (target), A's values (linearisations) and b
-//!   (x̂, linearisations) change; P is constant. Clarabel is set up once and
-//!   receives only `update_q/update_A/update_b` (tested against a rebuild).
-//! * **Deadline.** The QP stops through Clarabel's termination callback
-//!   (its `time_limit` counts setup time); no QP is started when the running
+//!   (x̂, linearisations) change; P is constant. Both backends are set up once
+//!   and then receive only new values (tested against a rebuild).
+//! * **QP warm start.** The default backend ([`qp_structured`]) starts each QP
+//!   from the last interior-point solution — of the previous SQP iteration or of
+//!   the previous step, unshifted (at Ts = 10 ms the plan barely moves) — with
+//!   the slacks recomputed for the new data and every s_i λ_i lifted to at least
+//!   10× the last mean complementarity: UAV 15 → 6 interior-point iterations per
+//!   QP in closed loop. Clarabel 0.11 has no warm start.
+//! * **Deadline.** Each backend checks the deadline once per interior-point
+//!   iteration (Clarabel through its termination callback: its `time_limit`
+//!   counts setup time); no QP is started when the running
 //!   estimate of a QP's time does not fit. In order of preference the step
 //!   returns the best iterate, the warm-start candidate (status
 //!   [`Status::DeadlineFallback`]) or, when no valid plan exists, the steady
 //!   input u_a of the current artificial point ([`Status::SafeStop`]).
 //!   Non-finite solver output is rejected.
 //! * **QP backend** behind [`qp::QpSolver`], variables ordered stage by stage
-//!   ([`qp::Layout`]) for a structure-exploiting replacement.
+//!   ([`qp::Layout`]): `structured` (default; block-tridiagonal-arrow LDLᵀ,
+//!   Ruiz-equilibrated, warm-started, zero allocations per solve) or
+//!   `clarabel` (the reference).
 
 pub mod control;
 pub mod design;

@@ -6,7 +6,9 @@ mod util;
 use std::time::Duration;
 
 use common::msg::Obstacle;
+use common::scenario::QpBackend;
 use controller::qp::{ClarabelOptions, ClarabelQp, QpSolver};
+use controller::qp_structured::{StructuredOptions, StructuredQp};
 use controller::{Controller, Status};
 use nalgebra::{DMatrix, DVector};
 
@@ -128,14 +130,25 @@ fn uav_or_skip() -> Option<common::scenario::Scenario> {
 
 #[test]
 fn update_equals_rebuild_and_pattern_is_fixed() {
-    let mut cases = vec![util::load("ball_plate_t1.toml")];
+    let mut scenarios = vec![util::load("ball_plate_t1.toml")];
     if let Some(s) = uav_or_skip() {
-        cases.push(s);
+        scenarios.push(s);
     }
-    for mut s in cases {
-        // "Update equals rebuild" is checked at high accuracy: at 1e-6 the UAV QP is
-        // flat enough in (u, θ) that two correct solutions differ by 3e-4.
-        s.controller.solver.qp_tol = 1e-9;
+    // Each backend against a fresh instance of itself, both started cold (the UAV
+    // QP is flat enough in (u, θ) that different interior-point paths end 3e-4
+    // apart at equal objectives).
+    let mut cases = Vec::new();
+    for s in scenarios {
+        for backend in [QpBackend::Clarabel, QpBackend::Structured] {
+            let mut s = s.clone();
+            s.controller.solver.qp_backend = backend;
+            s.controller.solver.qp_warm_start = false;
+            s.controller.solver.qp_tol = 1e-9;
+            cases.push(s);
+        }
+    }
+    for s in cases {
+        let backend = s.controller.solver.qp_backend;
         let mut ctl = Controller::from_scenario(&s).unwrap();
         let a0 = ctl.problem().qp.a.clone();
         let p0 = ctl.problem().qp.p.clone();
@@ -167,7 +180,20 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
             assert_eq!(qp.a.rowval, a0.rowval, "A pattern changed");
             assert_eq!(qp.p, p0, "P changed");
             // Rebuild a fresh solver from the current data and compare.
-            let mut fresh = ClarabelQp::new(qp, opt).unwrap();
+            let mut fresh: Box<dyn QpSolver> = match backend {
+                QpBackend::Clarabel => Box::new(ClarabelQp::new(qp, opt).unwrap()),
+                QpBackend::Structured => Box::new(
+                    StructuredQp::new(
+                        qp,
+                        StructuredOptions {
+                            tol: opt.tol,
+                            max_iter: s.controller.solver.qp_max_iter.max(60),
+                            warm_start: false,
+                        },
+                    )
+                    .unwrap(),
+                ),
+            };
             let r = fresh.solve(None);
             assert!(r.status.converged());
             let zf = fresh.solution().to_vec();
@@ -186,7 +212,7 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                 .fold(0.0f64, |m, &i| m.max((zf[i] - zp[i]).abs()))
                 / scale;
             eprintln!(
-                "{} set {k}: objective rel diff {rel:.2e}, max |Δ(u,θ)|/max|(u,θ)| {dz:.2e}, violation {:.1e}/{:.1e}",
+                "{} {backend:?} set {k}: objective rel diff {rel:.2e}, max |Δ(u,θ)|/max|(u,θ)| {dz:.2e}, violation {:.1e}/{:.1e}",
                 s.name(),
                 qp.violation(&zf),
                 qp.violation(&zp)
