@@ -51,18 +51,7 @@ fn record_states(s: &Scenario, steps: usize, obstacles: &ObstacleFn<'_>) -> Vec<
             .step(&x, &obs, &target, Duration::from_secs(1))
             .u
             .clone();
-        let mut xn = vec![0.0; d.nx];
-        for i in 0..d.nx {
-            let mut v = d.x_eq[i];
-            for j in 0..d.nx {
-                v += d.a[(i, j)] * (x[j] - d.x_eq[j]);
-            }
-            for j in 0..d.nu {
-                v += d.b[(i, j)] * (u[j] - d.u_eq[j]);
-            }
-            xn[i] = v;
-        }
-        x = xn;
+        x = d.predict(&x, &u);
     }
     out
 }

@@ -363,6 +363,23 @@ pub fn null_space(m: &DMatrix<f64>) -> DMatrix<f64> {
 }
 
 impl Design {
+    /// One step of the prediction model in absolute coordinates:
+    /// x⁺ = x_eq + A(x − x_eq) + B(u − u_eq).
+    pub fn predict(&self, x: &[f64], u: &[f64]) -> Vec<f64> {
+        (0..self.nx)
+            .map(|i| {
+                let mut v = self.x_eq[i];
+                for j in 0..self.nx {
+                    v += self.a[(i, j)] * (x[j] - self.x_eq[j]);
+                }
+                for j in 0..self.nu {
+                    v += self.b[(i, j)] * (u[j] - self.u_eq[j]);
+                }
+                v
+            })
+            .collect()
+    }
+
     /// Builds the design from a validated scenario.
     pub fn from_scenario(s: &Scenario) -> Result<Design, DesignError> {
         let model = plant_sim::model::build_model(&s.plant, true)

@@ -1625,18 +1625,7 @@ mod tests {
             if k % every == 0 {
                 out.push(ctl.problem().qp.clone());
             }
-            let mut xn = vec![0.0; d.nx];
-            for i in 0..d.nx {
-                let mut v = d.x_eq[i];
-                for j in 0..d.nx {
-                    v += d.a[(i, j)] * (x[j] - d.x_eq[j]);
-                }
-                for j in 0..d.nu {
-                    v += d.b[(i, j)] * (u[j] - d.u_eq[j]);
-                }
-                xn[i] = v;
-            }
-            x = xn;
+            x = d.predict(&x, &u);
         }
         out
     }
@@ -1985,18 +1974,7 @@ mod tests {
                     o2.cost,
                     o1.cost
                 );
-                let mut xn = vec![0.0; d.nx];
-                for i in 0..d.nx {
-                    let mut v = d.x_eq[i];
-                    for j in 0..d.nx {
-                        v += d.a[(i, j)] * (x[j] - d.x_eq[j]);
-                    }
-                    for j in 0..d.nu {
-                        v += d.b[(i, j)] * (o1.u[j] - d.u_eq[j]);
-                    }
-                    xn[i] = v;
-                }
-                x = xn;
+                x = d.predict(&x, &o1.u);
             }
         }
     }

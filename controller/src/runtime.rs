@@ -7,7 +7,8 @@
 //!   lockstep plant re-publishes while it waits) gets the same answer again.
 //! * **Obstacle set** → validated primitive by primitive; the newest valid set is
 //!   used. In realtime its age `k − set.seq` is counted; past
-//!   `controller.obstacle_staleness_limit` the step is a `safe_stop`.
+//!   `controller.obstacle_staleness_limit` the step is a `safe_stop`: the terminal
+//!   law u = u_a + K(x − x_a) about the last good artificial steady state.
 //! * **Set-point** → validated against ny; replaces the target. The scenario's
 //!   schedule applies by simulation time.
 //!
@@ -127,6 +128,15 @@ pub struct Runtime {
     obstacles_seq: Option<u64>,
     last: Option<(u64, Input)>,
     safe_u: Vec<f64>,
+    /// The artificial steady state x_a of the last good step (absolute), if any.
+    safe_x: Vec<f64>,
+    safe_x_valid: bool,
+    /// The LQR gain K (nu × nx, row-major) and the absolute input bounds.
+    gain: Vec<f64>,
+    u_abs_lo: Vec<f64>,
+    u_abs_hi: Vec<f64>,
+    /// Safe-stop input buffer.
+    safe_cmd: Vec<f64>,
     counters: Counters,
     throttle: Throttle,
     flags: u32,
@@ -137,7 +147,14 @@ impl Runtime {
     /// Builds the controller for a validated scenario.
     pub fn new(s: &Scenario) -> Result<Runtime, DesignError> {
         let ctrl = Controller::from_scenario(s)?;
-        let (nx, _, ny) = s.plant.dims();
+        let (nx, nu, ny) = s.plant.dims();
+        let d = ctrl.design();
+        let gain: Vec<f64> = (0..nu)
+            .flat_map(|i| (0..nx).map(move |j| (i, j)))
+            .map(|(i, j)| d.k[(i, j)])
+            .collect();
+        let u_abs_lo: Vec<f64> = (0..nu).map(|i| d.u_eq[i] + d.u_lo[i]).collect();
+        let u_abs_hi: Vec<f64> = (0..nu).map(|i| d.u_eq[i] + d.u_hi[i]).collect();
         Ok(Runtime {
             nx,
             ny,
@@ -153,12 +170,40 @@ impl Runtime {
             obstacles_seq: None,
             last: None,
             safe_u: s.plant.safe_input(),
+            safe_x: vec![0.0; nx],
+            safe_x_valid: false,
+            gain,
+            u_abs_lo,
+            u_abs_hi,
+            safe_cmd: vec![0.0; nu],
             counters: Counters::default(),
             throttle: Throttle::default(),
             flags: 0,
             last_stale: 0,
             ctrl,
         })
+    }
+
+    /// The safe-stop input into `safe_cmd`: the terminal law of the paper about the
+    /// last good artificial steady state, u = u_a + K(x − x_a), clamped to the input
+    /// bounds; it holds the plant at x_a (the linear model's closed loop A + BK is
+    /// stable) instead of leaving it open loop. Without a valid x_a or a finite state
+    /// it is the steady input u_a (or `plant.safe_input` before the first step).
+    fn safe_input(&mut self, x: &[f64]) {
+        self.safe_cmd.copy_from_slice(&self.safe_u);
+        if !self.safe_x_valid || x.len() != self.nx || !x.iter().all(|v| v.is_finite()) {
+            return;
+        }
+        let nx = self.nx;
+        for (i, u) in self.safe_cmd.iter_mut().enumerate() {
+            let row = &self.gain[i * nx..(i + 1) * nx];
+            let du: f64 = row
+                .iter()
+                .zip(x.iter().zip(&self.safe_x))
+                .map(|(k, (xi, xa))| k * (xi - xa))
+                .sum();
+            *u = (*u + du).clamp(self.u_abs_lo[i], self.u_abs_hi[i]);
+        }
     }
 
     /// The per-step solve budget.
@@ -329,7 +374,8 @@ impl Runtime {
             self.counters.safe_stops += 1;
             tel.status = InputStatus::SafeStop as u32;
             tel.flags = flags;
-            Input::new(st.seq, &self.safe_u, InputStatus::SafeStop)
+            self.safe_input(st.values());
+            Input::new(st.seq, &self.safe_cmd, InputStatus::SafeStop)
         } else {
             let out = self
                 .ctrl
@@ -347,6 +393,10 @@ impl Runtime {
             }
             if out.u_a.iter().all(|v| v.is_finite()) && out.status != Status::SafeStop {
                 self.safe_u.copy_from_slice(&out.u_a);
+                if out.x_a.len() == self.nx && out.x_a.iter().all(|v| v.is_finite()) {
+                    self.safe_x.copy_from_slice(&out.x_a);
+                    self.safe_x_valid = true;
+                }
             }
             tel.status = status as u32;
             tel.solve_ns = out.solve_time.as_nanos() as u64;
@@ -599,6 +649,39 @@ mod tests {
             "{statuses:?}"
         );
         assert_eq!(rt.counters().safe_stops, 2);
+
+        // The safe stop is the terminal law about the last artificial steady state:
+        // started moving at 1 m/s, the (linear-model) quadrotor is brought to rest
+        // near x_a instead of drifting under the open-loop hover input.
+        let d = rt.ctrl.design().clone();
+        let nu = d.nu;
+        let mut x = x0.clone();
+        x[6] += 1.0;
+        x[7] += 0.5;
+        let speed = |x: &[f64]| (x[6] * x[6] + x[7] * x[7] + x[8] * x[8]).sqrt();
+        let v0 = speed(&x);
+        for k in 6..1006u64 {
+            let u = match rt.on_state(&state(k, &x, 0.01, NOW), NOW) {
+                Some(Answer::Fresh(i, _)) => {
+                    assert_eq!(InputStatus::from_u32(i.status), Some(InputStatus::SafeStop));
+                    i.u[..nu].to_vec()
+                }
+                other => panic!("{other:?}"),
+            };
+            x = d.predict(&x, &u);
+        }
+        let err: f64 = x
+            .iter()
+            .zip(&rt.safe_x)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        eprintln!(
+            "safe stop: speed {v0:.3} -> {:.4} m/s, |x - x_a| = {err:.3}",
+            speed(&x)
+        );
+        assert!(speed(&x) < 0.05 * v0, "speed {} after 10 s", speed(&x));
+        assert!(err < 0.5, "|x - x_a| = {err}");
     }
 
     /// Same inputs and the same (mock) clock give bit-identical answers.

@@ -153,7 +153,6 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
         let a0 = ctl.problem().qp.a.clone();
         let p0 = ctl.problem().qp.p.clone();
         let mut x = s.plant.x0.clone();
-        let nx = x.len();
         let ny = ctl.ny();
         let obstacle_sets: Vec<Vec<Obstacle>> = vec![
             vec![],
@@ -220,18 +219,7 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
             assert!(rel < 1e-5 && dz < 1e-4);
             // advance with the linear prediction, good enough to change the data
             let d = ctl.design();
-            let mut xn = vec![0.0; nx];
-            for i in 0..nx {
-                let mut v = d.x_eq[i];
-                for j in 0..nx {
-                    v += d.a[(i, j)] * (x[j] - d.x_eq[j]);
-                }
-                for j in 0..d.nu {
-                    v += d.b[(i, j)] * (out.u[j] - d.u_eq[j]);
-                }
-                xn[i] = v;
-            }
-            x = xn;
+            x = d.predict(&x, &out.u);
             assert_eq!(out.y_a.len(), ny);
         }
     }

@@ -162,8 +162,8 @@ fn sensor_killed_controller_uses_last_set_then_safe_stop() {
         st[first_safe..].iter().all(|(_, s)| s == "safe_stop"),
         "controlled again without a sensor"
     );
-    // No collision claim here: a safe stop holds the steady input u_a open loop, which does
-    // not stabilise a moving quadrotor (documented in the README fault table).
+    // No collision claim here: the safe stop holds the last artificial steady state with
+    // the terminal law, but x_a was planned against obstacles last seen before the kill.
 }
 
 #[test]
