@@ -50,9 +50,13 @@
 //! λZ_s rows, general rows on (x_k, u_k) — fits without special code, which a
 //! hand-written Riccati recursion with θ as augmented state would need for each
 //! new kind of row. The per-stage work is that of a Riccati recursion:
-//! inside a block the slacks (lowest degree) are eliminated first, so their
-//! columns only touch the few states of their rows, and the dense kernels skip
-//! structural zeros (Ê_k is nonzero only in the multiplier columns, because
+//! the *leaves* — primal stage variables with a positive quadratic cost whose
+//! every KKT neighbour is a non-leaf of the same block (the avoidance slacks)
+//! — are eliminated first by scalar pivots, each a small rank-one update of
+//! the states of its rows, so the dense blocks hold only states, inputs, the
+//! bound slack and the dynamics multipliers (29 wide for the UAV instead of
+//! 37); the dense kernels
+//! skip structural zeros (Ê_k is nonzero only in the multiplier columns, because
 //! E_k couples the dynamics multipliers to x_{k+1} only). The cost per
 //! iteration is linear in N.
 //!
@@ -161,6 +165,17 @@ struct BlockLdl {
     gst: Vec<usize>,
     /// Number of dynamic regularisations in the last factorisation.
     n_dyn: usize,
+    /// Core (block) positions come first; leaves are positions ncore.. of the KKT vector.
+    ncore: usize,
+    /// Offset of the leaf pivots and of the leaf–core entries in `m`.
+    ld_off: usize,
+    lo_off: usize,
+    /// Neighbours (core positions) of each leaf, CSR.
+    lptr: Vec<usize>,
+    lnbr: Vec<usize>,
+    /// Schur updates (core destination, slot a, slot b) of each leaf, CSR.
+    lsp: Vec<usize>,
+    lsch: Vec<(u32, u32, u32)>,
 }
 
 impl BlockLdl {
@@ -253,6 +268,27 @@ impl BlockLdl {
     /// Factorises the assembled matrix in `m` (overwritten).
     fn factor(&mut self) {
         self.n_dyn = 0;
+        // scalar pivots of the leaves, and their Schur complements on the blocks
+        for l in 0..self.lptr.len() - 1 {
+            let mut p = self.m[self.ld_off + l];
+            if p <= DYN_EPS {
+                p = DYN_DELTA;
+                self.n_dyn += 1;
+            }
+            let pos = self.ncore + l;
+            self.d[pos] = p;
+            self.dinv[pos] = 1.0 / p;
+            let inv = 1.0 / p;
+            let (lo, hi) = (self.lo_off + self.lptr[l], self.lo_off + self.lptr[l + 1]);
+            for v in &mut self.m[lo..hi] {
+                *v *= inv;
+            }
+            for &(dst, ta, tb) in &self.lsch[self.lsp[l]..self.lsp[l + 1]] {
+                let la = self.m[self.lo_off + ta as usize];
+                let lb = self.m[self.lo_off + tb as usize];
+                self.m[dst as usize] -= p * la * lb;
+            }
+        }
         let nb = self.nb;
         let ng = self.bsize(nb);
         let na = self.gact.len();
@@ -362,6 +398,29 @@ impl BlockLdl {
 
     /// Solves in place (r in KKT order).
     fn solve(&mut self, r: &mut [f64]) {
+        let ncore = self.ncore;
+        for l in 0..self.lptr.len() - 1 {
+            let rl = r[ncore + l];
+            if rl == 0.0 {
+                continue;
+            }
+            for t in self.lptr[l]..self.lptr[l + 1] {
+                r[self.lnbr[t]] -= self.m[self.lo_off + t] * rl;
+            }
+        }
+        self.solve_core(r);
+        for l in 0..self.lptr.len() - 1 {
+            let pos = ncore + l;
+            let mut v = r[pos] * self.dinv[pos];
+            for t in self.lptr[l]..self.lptr[l + 1] {
+                v -= self.m[self.lo_off + t] * r[self.lnbr[t]];
+            }
+            r[pos] = v;
+        }
+    }
+
+    /// Solves the block part in place (positions ..ncore of r).
+    fn solve_core(&mut self, r: &mut [f64]) {
         let nb = self.nb;
         let ng = self.bsize(nb);
         let na = self.gact.len();
@@ -402,7 +461,7 @@ impl BlockLdl {
         }
         let gd = self.doff[nb];
         Self::fwd(&self.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
-        for (v, d) in r.iter_mut().zip(&self.dinv) {
+        for (v, d) in r[..self.ncore].iter_mut().zip(&self.dinv) {
             *v *= d;
         }
         Self::bwd(&self.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
@@ -636,35 +695,19 @@ impl StructuredQp {
         for r in 0..me {
             members[blk_of[n + r]].push(n + r);
         }
-        let mut kpos = vec![0usize; n + me];
-        let mut boff = vec![0usize; nb + 2];
-        let mut primal = vec![true; n + me];
-        let mut off = 0;
-        for (k, mb) in members.iter().enumerate() {
-            boff[k] = off;
-            for &v in mb {
-                kpos[v] = off;
-                primal[off] = v < n;
-                off += 1;
-            }
-        }
-        boff[nb + 1] = off;
-        let blk = |kp: usize| -> (usize, usize) {
-            let k = boff.partition_point(|&o| o <= kp) - 1;
-            (k.min(nb), kp - boff[k.min(nb)])
-        };
-        // collect KKT entries (kkt positions) of P, A_E and the inequality pairs
-        let mut ents: Vec<(usize, usize)> = Vec::new();
+        // KKT entries of P, A_E and the inequality pairs, in variable space (j < n:
+        // primal variable j; n + r: multiplier of equality row r)
+        let mut vents: Vec<(usize, usize)> = Vec::new();
         for j in 0..n {
             for t in data.p.colptr[j]..data.p.colptr[j + 1] {
-                ents.push((kpos[data.p.rowval[t]], kpos[j]));
+                vents.push((data.p.rowval[t], j));
             }
         }
         for j in 0..n {
             for t in data.a.colptr[j]..data.a.colptr[j + 1] {
                 let r = data.a.rowval[t];
                 if r < me {
-                    ents.push((kpos[n + r], kpos[j]));
+                    vents.push((n + r, j));
                 }
             }
         }
@@ -697,11 +740,86 @@ impl StructuredQp {
             let es = &rent[rptr[i]..rptr[i + 1]];
             for a in 0..es.len() {
                 for c in 0..=a {
-                    ents.push((kpos[es[a].0], kpos[es[c].0]));
+                    vents.push((es[a].0, es[c].0));
                     pair_src.push((i, es[a].1, es[c].1));
                 }
             }
         }
+        // Leaves: primal stage variables (the slacks) whose every KKT neighbour is a
+        // non-leaf of the same block. They are eliminated by scalar pivots before the
+        // dense blocks (which then hold only states, inputs and multipliers) and sit
+        // after the core positions in the KKT vector.
+        let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n + me];
+        for &(a, c) in &vents {
+            if a != c {
+                adj[a].push(c);
+                adj[c].push(a);
+            }
+        }
+        for l in adj.iter_mut() {
+            l.sort_unstable();
+            l.dedup();
+        }
+        // Only slack-like variables qualify: a positive quadratic cost (the pivot is
+        // bounded away from zero; the L1-priced bound slacks stay in the blocks) and
+        // no equality row (states and inputs, coupled through the dynamics
+        // multipliers, keep the blocks' ordering, which is what keeps the late,
+        // badly scaled iterations accurate).
+        let mut p_diag = vec![0.0f64; n];
+        for j in 0..n {
+            for t in data.p.colptr[j]..data.p.colptr[j + 1] {
+                if data.p.rowval[t] == j {
+                    p_diag[j] += data.p.nzval[t];
+                }
+            }
+        }
+        let mut is_leaf = vec![false; n + me];
+        let mut leaves = Vec::new();
+        for (k, mb) in members.iter().enumerate().take(nb) {
+            for &v in mb {
+                if v < n
+                    && p_diag[v] > 0.0
+                    && adj[v]
+                        .iter()
+                        .all(|&u| u < n && blk_of[u] == k && !is_leaf[u])
+                {
+                    is_leaf[v] = true;
+                    leaves.push(v);
+                }
+            }
+        }
+        let nleaf = leaves.len();
+        let mut kpos = vec![0usize; n + me];
+        let mut boff = vec![0usize; nb + 2];
+        let mut primal = vec![true; n + me];
+        let mut off = 0;
+        for (k, mb) in members.iter().enumerate() {
+            boff[k] = off;
+            for &v in mb.iter().filter(|&&v| !is_leaf[v]) {
+                kpos[v] = off;
+                primal[off] = v < n;
+                off += 1;
+            }
+        }
+        boff[nb + 1] = off;
+        let ncore = off;
+        for (l, &v) in leaves.iter().enumerate() {
+            kpos[v] = ncore + l;
+        }
+        let ents: Vec<(usize, usize)> = vents.iter().map(|&(a, c)| (kpos[a], kpos[c])).collect();
+        // leaf neighbour lists (core KKT positions, sorted)
+        let mut lptr = vec![0usize];
+        let mut lnbr = Vec::new();
+        for &v in &leaves {
+            let mut nb_pos: Vec<usize> = adj[v].iter().map(|&u| kpos[u]).collect();
+            nb_pos.sort_unstable();
+            lnbr.extend_from_slice(&nb_pos);
+            lptr.push(lnbr.len());
+        }
+        let blk = |kp: usize| -> (usize, usize) {
+            let k = boff.partition_point(|&o| o <= kp) - 1;
+            (k.min(nb), kp - boff[k.min(nb)])
+        };
         // active sets
         let mut eact: Vec<Vec<bool>> = (0..nb.saturating_sub(1))
             .map(|k| vec![false; boff[k + 2] - boff[k + 1]])
@@ -709,6 +827,9 @@ impl StructuredQp {
         let ng = boff[nb + 1] - boff[nb];
         let mut gmask = vec![false; ng];
         for &(a, c) in &ents {
+            if a >= ncore || c >= ncore {
+                continue; // a leaf: same block by construction
+            }
             let (ba, pa) = blk(a);
             let (bc, pc) = blk(c);
             if ba == bc {
@@ -765,8 +886,30 @@ impl StructuredQp {
             goff.push(o);
             o += gact.len() * (boff[k + 1] - boff[k]);
         }
-        let total = o;
+        // leaf storage after the blocks: pivots, then the leaf–core entries
+        let ld_off = o;
+        let lo_off = ld_off + nleaf;
+        let total = lo_off + lnbr.len();
         let dest = |a: usize, c: usize| -> usize {
+            if a >= ncore || c >= ncore {
+                let (l, o) = if a >= ncore {
+                    (a - ncore, c)
+                } else {
+                    (c - ncore, a)
+                };
+                if o >= ncore {
+                    // a leaf's own pivot (two distinct leaves are never coupled)
+                    return if o - ncore == l {
+                        ld_off + l
+                    } else {
+                        usize::MAX
+                    };
+                }
+                return match lnbr[lptr[l]..lptr[l + 1]].binary_search(&o) {
+                    Ok(i) => lo_off + lptr[l] + i,
+                    Err(_) => usize::MAX,
+                };
+            }
             let (ba, pa) = blk(a);
             let (bc, pc) = blk(c);
             let bs = |k: usize| boff[k + 1] - boff[k];
@@ -831,6 +974,30 @@ impl StructuredQp {
         if total > u32::MAX as usize {
             return Err(QpError("structured: problem too large".into()));
         }
+        // Schur updates of each leaf onto its neighbours (core × core, same block)
+        let mut lsp = vec![0usize];
+        let mut lsch: Vec<(u32, u32, u32)> = Vec::new();
+        for l in 0..nleaf {
+            for ia in lptr[l]..lptr[l + 1] {
+                for ib in lptr[l]..=ia {
+                    lsch.push((dest(lnbr[ia], lnbr[ib]) as u32, ia as u32, ib as u32));
+                }
+            }
+            lsp.push(lsch.len());
+        }
+        let bad = |d: usize| d >= total;
+        if p_dest.iter().any(|&d| bad(d as usize))
+            || reg_dest.iter().any(|&(d, _)| bad(d as usize))
+            || eq_dest.iter().any(|&(d, _)| bad(d as usize))
+            || pairs.iter().any(|p| bad(p.dest as usize))
+            || lsch
+                .iter()
+                .any(|&(d, _, _)| bad(d as usize) || d as usize >= ld_off)
+        {
+            return Err(QpError(
+                "structured: KKT entry outside the detected block structure".into(),
+            ));
+        }
         let nk = n + me;
         let erow_len = erow.len();
         let gact_len = gact.len();
@@ -856,6 +1023,13 @@ impl StructuredQp {
             est: vec![0; erow_len],
             gst: vec![0; nb * gact_len],
             n_dyn: 0,
+            ncore,
+            ld_off,
+            lo_off,
+            lptr,
+            lnbr,
+            lsp,
+            lsch,
         };
         let mut qp = StructuredQp {
             opt,
