@@ -129,12 +129,10 @@ if [ "$do_loop" = 1 ]; then
   for case in plain hog+plain default hog+default; do
     hog_pid=""
     case "$case" in hog*) taskset -c 1 sh -c 'while :; do :; done' & hog_pid=$! ;; esac
-    case "$case" in
-      *plain) RT_SCHED=0 CONTROLLER_ARGS="--no-pm-qos" "$here/scripts/supervise.sh" "$sc" --out "$ldir/$case" \
-                --no-build --quiet --prefix "tmpc-bench/loop/$$/$case" >/dev/null 2>&1 || true ;;
-      *) "$here/scripts/supervise.sh" "$sc" --out "$ldir/$case" --no-build --quiet \
-           --prefix "tmpc-bench/loop/$$/$case" >/dev/null 2>&1 || true ;;
-    esac
+    envs=()
+    case "$case" in *plain) envs=(RT_SCHED=0 CONTROLLER_ARGS=--no-pm-qos) ;; esac
+    env "${envs[@]}" "$here/scripts/supervise.sh" "$sc" --out "$ldir/$case" --no-build --quiet \
+      --prefix "tmpc-bench/loop/$$/$case" >/dev/null 2>&1 || true
     [ -n "$hog_pid" ] && kill "$hog_pid" 2>/dev/null
     echo "$case $ldir/$case" >> "$ldir/cases.txt"
   done

@@ -29,6 +29,7 @@ use common::topics::{
 use controller::runtime::{Answer, Recorder, Runtime};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use plant_sim::record::Percentiles;
 
 /// Set-point tracking MPC with avoidance (Santos, Ferramosca & Raffo 2023) as an iceoryx2 service.
 #[derive(Parser, Debug)]
@@ -358,8 +359,11 @@ fn run(a: &RunArgs) -> Result<()> {
     let c = *rt.counters();
     let mut summary = serde_json::to_value(c)?;
     if let Some(m) = summary.as_object_mut() {
-        m.insert("state_hop_us".into(), percentiles(&mut state_hop_us));
-        m.insert("residence_us".into(), percentiles(&mut residence_us));
+        // The plant's percentile type, so both summaries read alike.
+        let state_hop = Percentiles::of(&mut state_hop_us);
+        let residence = Percentiles::of(&mut residence_us);
+        m.insert("state_hop_us".into(), serde_json::to_value(state_hop)?);
+        m.insert("residence_us".into(), serde_json::to_value(residence)?);
     }
     std::fs::write(
         out.join("controller_summary.json"),
@@ -446,14 +450,4 @@ fn main() -> ExitCode {
             ExitCode::from(1)
         }
     }
-}
-
-/// p50 / p90 / p99 / max of `v` (sorted in place) as JSON; null when empty.
-fn percentiles(v: &mut [f64]) -> serde_json::Value {
-    if v.is_empty() {
-        return serde_json::Value::Null;
-    }
-    v.sort_by(f64::total_cmp);
-    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
-    serde_json::json!({"p50": q(0.5), "p90": q(0.9), "p99": q(0.99), "max": v[v.len() - 1]})
 }

@@ -284,9 +284,9 @@ pub trait QpSolver: Send {
     /// The primal solution (or last iterate) of the last solve.
     fn solution(&self) -> &[f64];
     /// Hint for the next [`QpSolver::solve`]: the QP changed little since the last
-    /// solve (the next SQP iteration of the same step), so a backend that can warm
-    /// start from the last primal–dual point may do so. Backends without a warm
-    /// start (Clarabel 0.11) ignore it.
+    /// solve (the next SQP iteration of the same step, or the next step at a short
+    /// sample time), so a backend that can warm start from the last primal–dual
+    /// point may do so. Backends without a warm start (Clarabel 0.11) ignore it.
     fn warm_start_next(&mut self, _enable: bool) {}
 }
 

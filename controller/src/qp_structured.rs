@@ -22,8 +22,8 @@
 //!
 //! twice per iteration (affine predictor with r_c = s∘λ; corrector with
 //! r_c = s∘λ + ds_a∘dλ_a − σμ, σ = (μ_aff/μ)³), with one factorisation. The
-//! static regularisation δ (1e-11, on the equilibrated matrix) and a dynamic one on tiny pivots keep the
-//! LDLᵀ without pivoting stable (a quasi-definite matrix is strongly
+//! static regularisation δ (1e-11, on the equilibrated matrix) and a dynamic
+//! one on tiny pivots keep the LDLᵀ without pivoting stable (a quasi-definite matrix is strongly
 //! factorisable, Vanderbei 1995); up to three steps of iterative refinement
 //! against the unregularised matrix remove the bias of δ.
 //!
@@ -55,8 +55,7 @@
 //! — are eliminated first by scalar pivots, each a small rank-one update of
 //! the states of its rows, so the dense blocks hold only states, inputs, the
 //! bound slack and the dynamics multipliers (29 wide for the UAV instead of
-//! 37); the dense kernels
-//! skip structural zeros (Ê_k is nonzero only in the multiplier columns, because
+//! 37); the dense kernels skip structural zeros (Ê_k is nonzero only in the multiplier columns, because
 //! E_k couples the dynamics multipliers to x_{k+1} only). The cost per
 //! iteration is linear in N.
 //!
@@ -890,6 +889,9 @@ impl StructuredQp {
         let ld_off = o;
         let lo_off = ld_off + nleaf;
         let total = lo_off + lnbr.len();
+        if total >= u32::MAX as usize {
+            return Err(QpError("structured: problem too large".into()));
+        }
         let dest = |a: usize, c: usize| -> usize {
             if a >= ncore || c >= ncore {
                 let (l, o) = if a >= ncore {
@@ -971,9 +973,6 @@ impl StructuredQp {
             p.dest = dest(kpos[c1], kpos[c2]) as u32;
         }
         pairs.sort_by_key(|p| p.dest);
-        if total > u32::MAX as usize {
-            return Err(QpError("structured: problem too large".into()));
-        }
         // Schur updates of each leaf onto its neighbours (core × core, same block)
         let mut lsp = vec![0usize];
         let mut lsch: Vec<(u32, u32, u32)> = Vec::new();
@@ -1100,13 +1099,6 @@ impl StructuredQp {
         Ok(qp)
     }
 
-    /// Ruiz equilibration of the KKT matrix [P Aᵀ; A 0] (as in Clarabel and OSQP):
-    /// D and E are refined ten times by the inverse square roots of the column
-    /// norms, clamped to [1e-4, 1e4]; then the cost is scaled by
-    /// c = 1 / max(mean column norm of D P D, ‖D q‖∞). The iteration works on
-    /// (c D P D, c D q, E A D, E b); the weights here span 0.1 to 1e7, which an
-    /// unscaled interior point crawls through. Recomputed on every update; the
-    /// warm-start point is kept unscaled.
     /// nrm_d ← max(nrm_d, column ∞-norms of D P D) (P symmetric, upper triangle stored).
     fn p_col_norms(&mut self) {
         for j in 0..self.n {
@@ -1119,6 +1111,13 @@ impl StructuredQp {
         }
     }
 
+    /// Ruiz equilibration of the KKT matrix [P Aᵀ; A 0] (as in Clarabel and OSQP):
+    /// D and E are refined [`RUIZ_ITERS`] times by the inverse square roots of the
+    /// column norms, clamped to [1e-4, 1e4]; then the cost is scaled by
+    /// c = 1 / max(mean column norm of D P D, ‖D q‖∞). The iteration works on
+    /// (c D P D, c D q, E A D, E b); the weights here span 0.1 to 1e6, which an
+    /// unscaled interior point crawls through. Recomputed on every update; the
+    /// warm-start point is kept unscaled.
     fn rescale(&mut self) {
         let n = self.n;
         self.dsc.fill(1.0);
@@ -1431,22 +1430,15 @@ impl StructuredQp {
         for r in 0..me {
             self.y[r] = c * self.wy[r] / self.esc[r];
         }
+        // λ̃ = c λ / E; the scaled complementarity s̃ λ̃ = c s λ.
+        let mut mu = 0.0;
         for i in 0..self.mi {
-            let e = self.esc[me + i];
-            self.lam[i] = c * self.wl[i] / e;
-            self.s[i] = self.ws[i] * e;
+            self.lam[i] = c * self.wl[i] / self.esc[me + i];
+            mu += c * self.ws[i] * self.wl[i];
         }
         let mut az = std::mem::take(&mut self.az);
         self.a_mul(&self.z, &mut az);
-        let mut mu = 0.0;
-        for i in 0..self.mi {
-            mu += self.s[i] * self.lam[i];
-        }
-        let fac: f64 = std::env::var("WF")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(WARM_MU_FACTOR);
-        let mu_w = (fac * mu / self.mi.max(1) as f64).max(WARM_MU_MIN);
+        let mu_w = (WARM_MU_FACTOR * mu / self.mi.max(1) as f64).max(WARM_MU_MIN);
         let floor = mu_w.sqrt();
         for i in 0..self.mi {
             let sl = (self.b[me + i] - az[me + i]).max(floor);
