@@ -12,10 +12,25 @@ use crate::problem::{CostParts, Plan, Problem};
 use crate::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
 use crate::qp_structured::{StructuredOptions, StructuredQp};
 
+/// Margin by which every linearised avoidance row must be inactive at a QP
+/// solution for the one-QP optimality certificate of [`Controller::step`].
+///
+/// The certificate: let z* solve the QP built at the current plan, with every
+/// avoidance row strictly inactive at z* ([`Problem::penalty_inactive`]), the
+/// true penalty of eq. (15) zero at z* and no soft constraint violated. The
+/// QP's convexified penalty h̃ ≥ 0 is then identically zero near z*, so z*
+/// locally — hence, the QP being convex, globally — minimises the convex part
+/// V_c of V_N (stage, terminal, offset and exact-penalty terms, exact in the
+/// QP) over the convex feasible set. With the true penalty h ≥ 0 and h(z*) = 0,
+/// V_N(z) = V_c(z) + h(z) ≥ V_c(z*) = V_N(z*) for every feasible z: z* is a
+/// global minimiser (to the QP tolerance) and a confirming QP would return it.
+const CERT_MARGIN: f64 = 1e-6;
+
 /// Status of one step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Status {
-    /// The SQP loop converged (relative V_N decrease below `sqp_tol`, or no descent left).
+    /// The SQP loop converged (relative V_N decrease below `sqp_tol`, a full step
+    /// to a plan certified globally optimal with no active penalty, or no descent left).
     Optimal,
     /// The SQP loop stopped at its iteration limit or at the deadline after at
     /// least one QP; the best iterate is used.
@@ -556,6 +571,7 @@ impl Controller {
             if !z.iter().all(|v| v.is_finite()) {
                 break;
             }
+            let inactive = self.pb.penalty_inactive(z, CERT_MARGIN);
             self.pb.read_solution(z, &mut self.qpp);
             self.qpp.x[..nx].copy_from_slice(&self.dx0);
             clip_u(&self.pb.design, &mut self.qpp);
@@ -579,7 +595,10 @@ impl Controller {
                     let small = dec <= self.sqp_tol * v_cur.total().abs().max(1e-12);
                     v_cur = v;
                     improved = true;
-                    if alpha == 1.0 && small && res.status.converged() {
+                    if alpha == 1.0
+                        && res.status.converged()
+                        && (small || (inactive && v.avoid == 0.0 && !v.slack_active))
+                    {
                         converged = true;
                         break;
                     }

@@ -1019,6 +1019,62 @@ impl Problem {
         self.qp.b[rh.row] = rhs / f;
     }
 
+    /// Whether every linearised avoidance row is *strictly* inactive at the QP
+    /// point `z`: its value (without the slack) is below −`delta` (rows are
+    /// normalised, |∂/∂y| ≤ 1). For a keep-in slot the σ row is evaluated at the
+    /// smallest feasible w_i = max(0, ĝ_i), or holds when every ĝ_i with a
+    /// nonzero weight is below −`delta` and b ≥ 0. Vacant sensed slots (0·y − σ ≤ 0)
+    /// carry no penalty and are skipped. When this holds, the convexified
+    /// penalty of the QP is identically zero in a neighbourhood of `z`.
+    pub fn penalty_inactive(&self, z: &[f64], delta: f64) -> bool {
+        let a = &self.qp.a.nzval;
+        let b = &self.qp.b;
+        let val = |pr: &PointRows, rh: &RowH| -> (f64, bool) {
+            let mut v = -b[rh.row];
+            let mut any = b[rh.row] != 0.0;
+            for (h, &col) in rh.h_y.iter().zip(&pr.cols) {
+                let c = a[self.a_pos[*h]];
+                any |= c != 0.0;
+                v += c * z.get(col).copied().unwrap_or(f64::NAN);
+            }
+            (v, any)
+        };
+        for pr in &self.points {
+            for slot in &pr.slots {
+                let v = match slot {
+                    SlotRows::Out(rh) => match val(pr, rh) {
+                        (_, false) => continue,
+                        (v, true) => v,
+                    },
+                    SlotRows::In {
+                        w, sig_row, h_w, ..
+                    } => {
+                        // φ(z) = Σ c_i max(0, ĝ_i(z)) − b with c_i ≥ 0: zero near z
+                        // also when every weighted ĝ_i is strictly negative and b ≥ 0.
+                        let mut v = -b[*sig_row];
+                        let mut all_neg = true;
+                        for (rh, h) in w.iter().zip(h_w) {
+                            let c = a[self.a_pos[*h]];
+                            let g = val(pr, rh).0;
+                            if c != 0.0 {
+                                all_neg &= g < -delta;
+                            }
+                            v += c * g.max(0.0);
+                        }
+                        if all_neg && b[*sig_row] >= 0.0 {
+                            continue;
+                        }
+                        v
+                    }
+                };
+                if v.is_nan() || v >= -delta {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
     /// Reads (u, θ) of a QP solution into `plan` (states are re-simulated by the caller).
     pub fn read_solution(&self, z: &[f64], plan: &mut Plan) {
         let lay = &self.qp.layout;

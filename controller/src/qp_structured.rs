@@ -118,6 +118,8 @@ const RUIZ_ITERS: usize = 4;
 /// Bounds of the equilibration factors.
 const SCALE_MIN: f64 = 1e-4;
 const SCALE_MAX: f64 = 1e4;
+/// Column-norm drift (factor) up to which an update keeps the last equilibration.
+const RESCALE_DRIFT: f64 = 2.0;
 
 /// Where the diagonal blocks sit in the dense KKT storage.
 #[derive(Debug, Clone)]
@@ -128,6 +130,47 @@ struct BlockShape {
     bsz: Vec<usize>,
     /// Start of the E and G storage (after the diagonal blocks).
     tail: usize,
+}
+
+/// Σ a_i b_i c_i over the common length, in four independent partial sums:
+/// a single running sum is bound by the floating-point add latency.
+#[inline(always)]
+fn dot3(a: &[f64], b: &[f64], c: &[f64]) -> f64 {
+    let n = a.len().min(b.len()).min(c.len());
+    let (a, b, c) = (&a[..n], &b[..n], &c[..n]);
+    let mut acc = [0.0f64; 4];
+    let (ac, bc, cc) = (a.chunks_exact(4), b.chunks_exact(4), c.chunks_exact(4));
+    let (ar, br, cr) = (ac.remainder(), bc.remainder(), cc.remainder());
+    for ((x, y), z) in ac.zip(bc).zip(cc) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l] * z[l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for ((x, y), z) in ar.iter().zip(br).zip(cr) {
+        s += x * y * z;
+    }
+    s
+}
+
+/// Σ a_i b_i over the common length, in four independent partial sums.
+#[inline(always)]
+fn dot2(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let (ac, bc) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ar, br) = (ac.remainder(), bc.remainder());
+    for (x, y) in ac.zip(bc) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (x, y) in ar.iter().zip(br) {
+        s += x * y;
+    }
+    s
 }
 
 /// Block-tridiagonal-arrow LDLᵀ with dense stage blocks.
@@ -256,11 +299,7 @@ impl BlockLdl {
     fn bwd(l: &[f64], n: usize, r: &mut [f64]) {
         for j in (0..n).rev() {
             let col = &l[j * n + j + 1..(j + 1) * n];
-            let mut s = r[j];
-            for (a, b) in r[j + 1..n].iter().zip(col) {
-                s -= a * b;
-            }
-            r[j] = s;
+            r[j] -= dot2(&r[j + 1..n], col);
         }
     }
 
@@ -313,23 +352,21 @@ impl BlockLdl {
                         }
                         let rl = eo + ll * np;
                         let j0 = si.max(self.est[e0 + ll]);
-                        let s: f64 = self.m[ri + j0..ri + np]
-                            .iter()
-                            .zip(&self.m[rl + j0..rl + np])
-                            .zip(&self.dinv[pb + j0..pb + np])
-                            .map(|((a, b), c)| a * b * c)
-                            .sum();
+                        let s: f64 = dot3(
+                            &self.m[ri + j0..ri + np],
+                            &self.m[rl + j0..rl + np],
+                            &self.dinv[pb + j0..pb + np],
+                        );
                         self.m[dk + pl * n + pi] -= s;
                     }
                     for a in 0..na {
                         let rg = gp + a * np;
                         let j0 = si.max(self.gst[(k - 1) * na + a]);
-                        let s: f64 = self.m[ri + j0..ri + np]
-                            .iter()
-                            .zip(&self.m[rg + j0..rg + np])
-                            .zip(&self.dinv[pb + j0..pb + np])
-                            .map(|((a, b), c)| a * b * c)
-                            .sum();
+                        let s: f64 = dot3(
+                            &self.m[ri + j0..ri + np],
+                            &self.m[rg + j0..rg + np],
+                            &self.dinv[pb + j0..pb + np],
+                        );
                         self.m[go + a * n + pi] -= s;
                     }
                 }
@@ -371,17 +408,17 @@ impl BlockLdl {
                 for c in 0..=a {
                     let pc = self.gact[c];
                     let j0 = self.gst[k * na + a].max(self.gst[k * na + c]);
-                    let s: f64 = self.m[go + a * n + j0..go + (a + 1) * n]
-                        .iter()
-                        .zip(&self.m[go + c * n + j0..go + (c + 1) * n])
-                        .zip(&self.dinv[b0 + j0..b0 + n])
-                        .map(|((a, b), c)| a * b * c)
-                        .sum();
+                    let s: f64 = dot3(
+                        &self.m[go + a * n + j0..go + (a + 1) * n],
+                        &self.m[go + c * n + j0..go + (c + 1) * n],
+                        &self.dinv[b0 + j0..b0 + n],
+                    );
                     let (r, cc) = if pa >= pc { (pa, pc) } else { (pc, pa) };
                     self.m[gd + cc * ng + r] -= s;
                 }
             }
         }
+
         let g0 = self.boff[nb];
         Self::factor_dense(
             &mut self.m[gd..gd + ng * ng],
@@ -435,12 +472,11 @@ impl BlockLdl {
                 let e0 = self.erp[k - 1];
                 for (ii, &pi) in self.erow[e0..self.erp[k]].iter().enumerate() {
                     let j0 = self.est[e0 + ii];
-                    let s: f64 = self.m[eo + ii * np + j0..eo + (ii + 1) * np]
-                        .iter()
-                        .zip(&r[pb + j0..pb + np])
-                        .zip(&self.dinv[pb + j0..pb + np])
-                        .map(|((a, b), c)| a * b * c)
-                        .sum();
+                    let s: f64 = dot3(
+                        &self.m[eo + ii * np + j0..eo + (ii + 1) * np],
+                        &r[pb + j0..pb + np],
+                        &self.dinv[pb + j0..pb + np],
+                    );
                     r[b0 + pi] -= s;
                 }
             }
@@ -449,12 +485,11 @@ impl BlockLdl {
             let go = self.goff[k];
             for a in 0..na {
                 let j0 = self.gst[k * na + a];
-                let s: f64 = self.m[go + a * n + j0..go + (a + 1) * n]
-                    .iter()
-                    .zip(&r[b0 + j0..b0 + n])
-                    .zip(&self.dinv[b0 + j0..b0 + n])
-                    .map(|((a, b), c)| a * b * c)
-                    .sum();
+                let s: f64 = dot3(
+                    &self.m[go + a * n + j0..go + (a + 1) * n],
+                    &r[b0 + j0..b0 + n],
+                    &self.dinv[b0 + j0..b0 + n],
+                );
                 r[g0 + self.gact[a]] -= s;
             }
         }
@@ -540,6 +575,13 @@ pub struct StructuredQp {
     /// Column norms of the scaled KKT matrix (Ruiz work buffers).
     nrm_d: Vec<f64>,
     nrm_e: Vec<f64>,
+    /// Column norms right after the last full equilibration (D, E columns).
+    ref_d: Vec<f64>,
+    ref_e: Vec<f64>,
+    /// Whether D, E hold a full equilibration (set by the first update).
+    scaled: bool,
+    /// Mean column norm of D P D for the current D (P never changes).
+    mean_p: f64,
     // scaled problem data (what the iteration works on)
     p_colptr: Vec<usize>,
     p_rowval: Vec<usize>,
@@ -1044,6 +1086,10 @@ impl StructuredQp {
             csc: 1.0,
             nrm_d: vec![0.0; n],
             nrm_e: vec![0.0; m],
+            ref_d: vec![0.0; n],
+            ref_e: vec![0.0; m],
+            scaled: false,
+            mean_p: 0.0,
             p_colptr: data.p.colptr.clone(),
             p_rowval: data.p.rowval.clone(),
             p_nzval: data.p.nzval.clone(),
@@ -1111,44 +1157,75 @@ impl StructuredQp {
         }
     }
 
+    /// nrm_d, nrm_e ← column ∞-norms of the scaled KKT matrix [DPD DAᵀE; EAD 0].
+    fn kkt_col_norms(&mut self) {
+        self.nrm_d.fill(0.0);
+        self.nrm_e.fill(0.0);
+        self.p_col_norms();
+        for j in 0..self.n {
+            for t in self.a_colptr[j]..self.a_colptr[j + 1] {
+                let i = self.a_rowval[t];
+                let v = (self.a_orig[t] * self.esc[i] * self.dsc[j]).abs();
+                self.nrm_d[j] = self.nrm_d[j].max(v);
+                self.nrm_e[i] = self.nrm_e[i].max(v);
+            }
+        }
+    }
+
+    /// Whether the current D, E still equilibrate the new data: every column
+    /// norm within a factor [`RESCALE_DRIFT`] of its value right after the
+    /// last full equilibration (zero stays zero). Between SQP iterations and
+    /// steps only the avoidance rows move, so this usually holds and saves the
+    /// Ruiz passes; any other change triggers a full equilibration.
+    fn scaling_holds(&mut self) -> bool {
+        self.kkt_col_norms();
+        let ok = |now: f64, r: f64| {
+            if r == 0.0 {
+                now == 0.0
+            } else {
+                now.is_finite() && now <= RESCALE_DRIFT * r && now * RESCALE_DRIFT >= r
+            }
+        };
+        self.nrm_d.iter().zip(&self.ref_d).all(|(a, b)| ok(*a, *b))
+            && self.nrm_e.iter().zip(&self.ref_e).all(|(a, b)| ok(*a, *b))
+    }
+
     /// Ruiz equilibration of the KKT matrix [P Aᵀ; A 0] (as in Clarabel and OSQP):
     /// D and E are refined [`RUIZ_ITERS`] times by the inverse square roots of the
     /// column norms, clamped to [1e-4, 1e4]; then the cost is scaled by
     /// c = 1 / max(mean column norm of D P D, ‖D q‖∞). The iteration works on
     /// (c D P D, c D q, E A D, E b); the weights here span 0.1 to 1e6, which an
-    /// unscaled interior point crawls through. Recomputed on every update; the
-    /// warm-start point is kept unscaled.
+    /// unscaled interior point crawls through. D and E are kept across updates
+    /// while [`StructuredQp::scaling_holds`] (c is recomputed on every update);
+    /// the warm-start point is kept unscaled.
     fn rescale(&mut self) {
         let n = self.n;
-        self.dsc.fill(1.0);
-        self.esc.fill(1.0);
-        for _ in 0..RUIZ_ITERS {
+        if !(self.scaled && self.scaling_holds()) {
+            self.dsc.fill(1.0);
+            self.esc.fill(1.0);
+            for _ in 0..RUIZ_ITERS {
+                self.kkt_col_norms();
+                for (d, &nv) in self.dsc.iter_mut().zip(&self.nrm_d) {
+                    if nv > 0.0 && nv.is_finite() {
+                        *d = (*d / nv.sqrt()).clamp(SCALE_MIN, SCALE_MAX);
+                    }
+                }
+                for (e, &nv) in self.esc.iter_mut().zip(&self.nrm_e) {
+                    if nv > 0.0 && nv.is_finite() {
+                        *e = (*e / nv.sqrt()).clamp(SCALE_MIN, SCALE_MAX);
+                    }
+                }
+            }
+            self.kkt_col_norms();
+            self.ref_d.copy_from_slice(&self.nrm_d);
+            self.ref_e.copy_from_slice(&self.nrm_e);
             self.nrm_d.fill(0.0);
-            self.nrm_e.fill(0.0);
             self.p_col_norms();
-            for j in 0..n {
-                for t in self.a_colptr[j]..self.a_colptr[j + 1] {
-                    let i = self.a_rowval[t];
-                    let v = (self.a_orig[t] * self.esc[i] * self.dsc[j]).abs();
-                    self.nrm_d[j] = self.nrm_d[j].max(v);
-                    self.nrm_e[i] = self.nrm_e[i].max(v);
-                }
-            }
-            for (d, &nv) in self.dsc.iter_mut().zip(&self.nrm_d) {
-                if nv > 0.0 && nv.is_finite() {
-                    *d = (*d / nv.sqrt()).clamp(SCALE_MIN, SCALE_MAX);
-                }
-            }
-            for (e, &nv) in self.esc.iter_mut().zip(&self.nrm_e) {
-                if nv > 0.0 && nv.is_finite() {
-                    *e = (*e / nv.sqrt()).clamp(SCALE_MIN, SCALE_MAX);
-                }
-            }
+            self.mean_p = self.nrm_d.iter().sum::<f64>() / n.max(1) as f64;
+            self.scaled = true;
         }
         // cost scaling
-        self.nrm_d.fill(0.0);
-        self.p_col_norms();
-        let mean_p = self.nrm_d.iter().sum::<f64>() / n.max(1) as f64;
+        let mean_p = self.mean_p;
         let q_inf = self
             .q_orig
             .iter()
