@@ -66,6 +66,15 @@
 //! accepted only if V_N strictly decreases. Hence the returned plan never has a
 //! higher V_N than the warm start.
 //!
+//! * **Stopping.** The loop stops when a full step lowers V_N by less than
+//!   `sqp_tol` (relative), or after a single QP when that QP's plan is
+//!   *certified* globally optimal: every linearised avoidance row strictly
+//!   inactive at it, the true penalty zero and no soft constraint violated.
+//!   Then the convexified penalty is zero near the plan, which therefore
+//!   minimises the convex part V_c of V_N over the convex feasible set, and
+//!   V_N ≥ V_c ≥ V_c(plan) = V_N(plan) everywhere (see `CERT_MARGIN` in
+//!   [`control`]). Away from obstacles this halves the QPs per step.
+//!
 //! * **Warm start** (Lemma 3 candidate): the previous plan shifted by one step,
 //!   u(N−1) = K(x(N) − x_a) + u_a, θ kept, states re-simulated from x̂. Cold:
 //!   θ = M_x⁺ δx scaled into λZ_s, inputs from the terminal law.
