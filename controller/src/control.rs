@@ -571,7 +571,6 @@ impl Controller {
             if !z.iter().all(|v| v.is_finite()) {
                 break;
             }
-            let inactive = self.pb.penalty_inactive(z, CERT_MARGIN);
             self.pb.read_solution(z, &mut self.qpp);
             self.qpp.x[..nx].copy_from_slice(&self.dx0);
             clip_u(&self.pb.design, &mut self.qpp);
@@ -597,7 +596,12 @@ impl Controller {
                     improved = true;
                     if alpha == 1.0
                         && res.status.converged()
-                        && (small || (inactive && v.avoid == 0.0 && !v.slack_active))
+                        && (small
+                            || (v.avoid == 0.0
+                                && !v.slack_active
+                                && self
+                                    .pb
+                                    .penalty_inactive(self.solver.solution(), CERT_MARGIN)))
                     {
                         converged = true;
                         break;
