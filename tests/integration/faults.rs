@@ -186,8 +186,15 @@ fn plant_killed_controller_waits_and_supervisor_reports() {
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["ok"], false);
     assert!(s["reasons"].to_string().contains("plant"), "{s:#}");
-    // Nothing stale was published after the plant died: at most the step in flight.
-    assert!(rows(&out.join("controller.csv")) <= n_at_kill + 1);
+    // Nothing stale was published after the plant died: at most the steps in flight.
+    // The controller sends input k before it records row k, so at the kill the plant
+    // may already have published state k+1 while row k is still unwritten: rows k and
+    // k+1 may both land after the count, never a third.
+    let after = rows(&out.join("controller.csv"));
+    assert!(
+        after <= n_at_kill + 2,
+        "{after} rows, {n_at_kill} at the kill"
+    );
     // The trajectory up to the fault is parseable (the report read it).
     assert!(s["steps"].as_u64().unwrap() >= 10, "{s:#}");
 }
