@@ -639,7 +639,9 @@ pub struct SolverConfig {
     pub max_sqp_iters: u32,
     /// Relative cost decrease below which the SQP loop stops. Default 1e-4.
     pub sqp_tol: f64,
-    /// QP tolerance (gap and feasibility). Default 1e-6.
+    /// QP tolerance (relative gap and feasibility). Default 1e-8: the exact L1
+    /// penalties turn a primal residual r into up to ρ·r (`soft_weight` = 1e6) of
+    /// V_N, so 1e-6 left plans up to 0.4 % above the optimum near the set point.
     pub qp_tol: f64,
     /// Maximum interior-point iterations per QP. Default 50.
     pub qp_max_iter: u32,
@@ -661,7 +663,7 @@ impl Default for SolverConfig {
             qp_backend: QpBackend::Structured,
             max_sqp_iters: 3,
             sqp_tol: 1e-4,
-            qp_tol: 1e-6,
+            qp_tol: 1e-8,
             qp_max_iter: 50,
             qp_warm_start: true,
             soft_weight: 1e6,

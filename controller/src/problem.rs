@@ -617,6 +617,7 @@ impl Problem {
             a: a_csc,
             b,
             n_eq,
+            obj_offset: 0.0,
         };
         let mut pb = Problem {
             design,
@@ -669,6 +670,13 @@ impl Problem {
             }
             self.qp.q[th + j] = 2.0 * s;
         }
+        let mut c = 0.0;
+        for o in 0..d.ny {
+            for p in 0..d.ny {
+                c += (d.y_eq[o] - yt[o]) * d.kappa[(o, p)] * (d.y_eq[p] - yt[p]);
+            }
+        }
+        self.qp.obj_offset = c;
     }
 
     /// Simulates the prediction model from x(0) = `plan.x[..nx]` with `plan.u`.

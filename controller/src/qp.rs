@@ -135,6 +135,11 @@ pub struct QpData {
     pub b: Vec<f64>,
     /// Number of equality rows (first rows of A).
     pub n_eq: usize,
+    /// Constant c of the cost that this QP stands for, ½zᵀPz + qᵀz + c (the offset
+    /// cost's κ‖y_eq − y_t‖²; 0 if unknown). It does not change the minimiser; a
+    /// backend may use |½zᵀPz + qᵀz + c| as the scale of a relative duality gap, so
+    /// that a large constant offset does not loosen the gap test of a small cost.
+    pub obj_offset: f64,
 }
 
 impl QpData {

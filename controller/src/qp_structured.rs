@@ -60,9 +60,11 @@
 //! iteration is linear in N.
 //!
 //! # Termination, deadline, infeasibility
-//! * Converged when the primal and dual residuals are below `tol` relative to
-//!   the data norms and the duality gap is below `tol` absolute or relative
-//!   (Clarabel's criteria).
+//! * Converged when the primal residual of every row is below `tol` relative to
+//!   that row (1 + max(|b_r|, |(Az)_r|): a far bound must not loosen the test of
+//!   the dynamics rows), the dual residual is below `tol` relative to the data
+//!   norms, and the duality gap is below `tol` absolute or relative to the whole
+//!   cost including its constant ([`QpData::obj_offset`]).
 //! * The deadline is checked before each iteration; the best iterate so far
 //!   (smallest max of relative residuals and gap) is returned with
 //!   [`QpStatus::Deadline`] (or [`QpStatus::MaxIterations`]).
@@ -109,6 +111,10 @@ const IR_MAX: usize = 3;
 const REFINE_BELOW: f64 = 1e-4;
 /// Merit accepted as [`QpStatus::AlmostSolved`] when the iteration stalls or breaks down.
 const REDUCED_TOL: f64 = 1e-5;
+/// Fraction to the boundary of the step length.
+const TAU: f64 = 0.99;
+/// Fraction to the boundary once the merit is below [`REFINE_BELOW`].
+const TAU_LATE: f64 = 0.9999;
 /// Warm start: complementarity floor relative to the last point's mean s∘λ.
 const WARM_MU_FACTOR: f64 = 10.0;
 /// Warm start: absolute complementarity floor.
@@ -568,6 +574,8 @@ pub struct StructuredQp {
     a_orig: Vec<f64>,
     q_orig: Vec<f64>,
     b_orig: Vec<f64>,
+    /// Constant of the cost ([`QpData::obj_offset`]), unscaled.
+    c_orig: f64,
     // Ruiz equilibration: z = D z̃, rows scaled by E, cost by c
     dsc: Vec<f64>,
     esc: Vec<f64>,
@@ -1080,6 +1088,11 @@ impl StructuredQp {
             p_orig: data.p.nzval.clone(),
             a_orig: data.a.nzval.clone(),
             q_orig: data.q.clone(),
+            c_orig: if data.obj_offset.is_finite() {
+                data.obj_offset
+            } else {
+                0.0
+            },
             b_orig: data.b.clone(),
             dsc: vec![1.0; n],
             esc: vec![1.0; m],
@@ -1433,10 +1446,16 @@ impl StructuredQp {
             self.rp[r] = az[r] + self.s[i] - self.b[r];
             by += self.b[r] * self.lam[i];
         }
+        // Row-wise relative primal residual: a row with a large right-hand side (a
+        // far bound, ~1e4 after scaling) must not loosen the test of the dynamics
+        // rows, whose residual the controller's re-simulated plan accumulates.
+        let mut prel = 0.0f64;
+        for (r, v) in self.rp.iter().enumerate() {
+            prel = prel.max(v.abs() / (1.0 + self.b[r].abs().max(az[r].abs())));
+        }
         let res = Residuals {
-            pres: inf_norm(&self.rp),
+            pres: prel,
             dres: inf_norm(&self.rd),
-            pscale: 1.0 + inf_norm(&self.b).max(inf_norm(&az)),
             dscale: 1.0 + inf_norm(&self.q).max(inf_norm(&pz)).max(inf_norm(&aty)),
             pobj: 0.5 * zpz + qz,
             dobj: -0.5 * zpz - by,
@@ -1518,16 +1537,21 @@ impl StructuredQp {
         let mu_w = (WARM_MU_FACTOR * mu / self.mi.max(1) as f64).max(WARM_MU_MIN);
         let floor = mu_w.sqrt();
         for i in 0..self.mi {
-            let sl = (self.b[me + i] - az[me + i]).max(floor);
-            let l = self.lam[i].max(floor);
-            let c = if sl * l < mu_w { mu_w / (sl * l) } else { 1.0 };
-            // scale the smaller one up to reach the complementarity floor
-            if sl < l {
-                self.s[i] = sl * c;
-                self.lam[i] = l;
-            } else {
+            let s0 = self.b[me + i] - az[me + i];
+            let l0 = self.lam[i];
+            // Only the smaller of the pair is floored, and the other is raised just
+            // enough for s λ ≥ μ_w: flooring both at √μ_w would give a row with a
+            // large slack (a far bound, s̃ ~ 1e4 after scaling) a product s √μ_w far
+            // above μ_w, and a few such rows make the mean complementarity (and the
+            // first steps' centring) orders of magnitude too large.
+            if s0 >= l0 {
+                let sl = s0.max(floor);
                 self.s[i] = sl;
-                self.lam[i] = l * c;
+                self.lam[i] = l0.max(mu_w / sl);
+            } else {
+                let l = l0.max(floor);
+                self.lam[i] = l;
+                self.s[i] = s0.max(mu_w / l);
             }
         }
         self.az = az;
@@ -1588,9 +1612,9 @@ impl StructuredQp {
 }
 
 struct Residuals {
+    /// Largest row-wise relative primal residual.
     pres: f64,
     dres: f64,
-    pscale: f64,
     dscale: f64,
     pobj: f64,
     dobj: f64,
@@ -1615,6 +1639,11 @@ impl QpSolver for StructuredQp {
             return Err(QpError("structured: data size changed".into()));
         }
         self.q_orig.copy_from_slice(&data.q);
+        self.c_orig = if data.obj_offset.is_finite() {
+            data.obj_offset
+        } else {
+            0.0
+        };
         self.a_orig.copy_from_slice(&data.a.nzval);
         self.b_orig.copy_from_slice(&data.b);
         self.rescale();
@@ -1647,11 +1676,13 @@ impl QpSolver for StructuredQp {
                 break;
             }
             let gap = (r.pobj - r.dobj).abs();
-            let gap_rel = gap / 1f64.max(r.pobj.abs().min(r.dobj.abs()));
+            // relative to the whole cost, constant included (scaled like the objective)
+            let c = self.csc * self.c_orig;
+            let gap_rel = gap / 1f64.max((r.pobj + c).abs().min((r.dobj + c).abs()));
 
             tracing::trace!(
                 iters,
-                pres = r.pres / r.pscale,
+                pres = r.pres,
                 dres = r.dres / r.dscale,
                 gap,
                 gap_rel,
@@ -1659,9 +1690,7 @@ impl QpSolver for StructuredQp {
                 n_dyn = self.ldl.n_dyn,
                 "structured IPM"
             );
-            let merit = (r.pres / r.pscale)
-                .max(r.dres / r.dscale)
-                .max(gap_rel.min(gap));
+            let merit = r.pres.max(r.dres / r.dscale).max(gap_rel.min(gap));
             if merit < best {
                 best = merit;
                 since_best = 0;
@@ -1671,10 +1700,7 @@ impl QpSolver for StructuredQp {
             }
             // Refinement pays only once W = λ⊘s spans many decades.
             self.refine = merit < REFINE_BELOW;
-            if r.pres <= tol * r.pscale
-                && r.dres <= tol * r.dscale
-                && (gap <= tol || gap_rel <= tol)
-            {
+            if r.pres <= tol && r.dres <= tol * r.dscale && (gap <= tol || gap_rel <= tol) {
                 status = QpStatus::Solved;
                 break;
             }
@@ -1748,7 +1774,11 @@ impl QpSolver for StructuredQp {
             self.kkt_solve();
             self.recover();
             let amax = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
-            let alpha = (0.99 * amax).min(1.0);
+            // Fraction to the boundary: 0.99, and 0.9999 in the late iterations, so
+            // that the last steps remove the primal residual (it shrinks by 1 − α)
+            // to far below the tolerance at no extra iteration.
+            let tau = if self.refine { TAU_LATE } else { TAU };
+            let alpha = (tau * amax).min(1.0);
             for v in 0..self.n {
                 self.z[v] += alpha * self.dz[v];
             }
@@ -2135,6 +2165,7 @@ mod tests {
             a,
             b: bv,
             n_eq,
+            obj_offset: 0.0,
         }
     }
 
@@ -2262,6 +2293,7 @@ mod tests {
             a,
             b,
             n_eq: n + 1,
+            obj_offset: 0.0,
         };
         let mut st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
         assert_eq!(st.solve(None).status, QpStatus::Infeasible);

@@ -165,7 +165,8 @@ fn near_optimal_against_multistart_long_solves() {
     let mut worst: f64 = 0.0;
     let mut checked = 0;
     // 20 states of the transient (0–10 s); after that V_N < 1e-2 and the QP tolerance
-    // (1e-6) dominates any relative comparison.
+    // (1e-8) dominates any relative comparison. The QP tolerance bounds the gap: the
+    // exact L1 penalties (ρ = 1e6) turn a primal residual r into up to ρ·r of V_N.
     for k in 0..40 {
         let out = ctl.step(&x, &[], &target, Duration::from_secs(10)).clone();
         if k % 2 == 0 && checked < 20 {
@@ -196,8 +197,8 @@ fn near_optimal_against_multistart_long_solves() {
             let gap = (out.cost - best) / best.abs().max(1e-9);
             worst = worst.max(gap);
             eprintln!(
-                "step {k}: controller V_N {:.6e}, best multi-start {:.6e}, gap {:.3e}",
-                out.cost, best, gap
+                "step {k}: controller V_N {:.6e}, best multi-start {:.6e}, gap {:.3e} ({:?}, {} QPs, {} IPM iterations, soft part {:.2e})",
+                out.cost, best, gap, out.status, out.sqp_iters, out.qp_iters, out.cost_soft
             );
         }
         for _ in 0..sub {
@@ -207,7 +208,7 @@ fn near_optimal_against_multistart_long_solves() {
     eprintln!("worst relative gap over {checked} states: {worst:.3e}");
     assert_eq!(checked, 20);
     assert!(
-        worst <= 5e-3,
+        worst <= 1e-4,
         "controller cost {worst} above the best multi-start solve"
     );
 }

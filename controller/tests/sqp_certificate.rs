@@ -78,18 +78,23 @@ fn check(name: &str, steps: usize, n_spheres: usize, qp_tol: f64, rel_tol: f64) 
     );
 }
 
-// With the shipped QP tolerance (1e-6) a further QP gains at most the SQP's
-// own tolerance (sqp_tol = 1e-4 relative, the decrease below which the loop
+// With the shipped QP tolerance (`qp_tol`, 1e-8) a further QP gains at most the
+// SQP's own tolerance (sqp_tol = 1e-4 relative, the decrease below which the loop
 // stops anyway); solved to 1e-10 it gains nothing beyond 1e-7.
+
+/// The shipped QP tolerance.
+fn shipped_qp_tol() -> f64 {
+    scenario("uav_cluttered.toml").controller.solver.qp_tol
+}
 
 #[test]
 fn certified_uav_steps_are_optimal() {
-    check("uav_cluttered.toml", 40, 2, 1e-6, 1e-4);
+    check("uav_cluttered.toml", 40, 2, shipped_qp_tol(), 1e-4);
     check("uav_cluttered.toml", 25, 2, 1e-10, 1e-7);
 }
 
 #[test]
 fn certified_ball_plate_steps_are_optimal() {
-    check("ball_plate_t1.toml", 40, 0, 1e-6, 1e-4);
+    check("ball_plate_t1.toml", 40, 0, shipped_qp_tol(), 1e-4);
     check("ball_plate_t1.toml", 40, 0, 1e-10, 1e-7);
 }
