@@ -117,6 +117,10 @@ const TAU: f64 = 0.99;
 const TAU_LATE: f64 = 0.9999;
 /// Warm start: complementarity floor relative to the last point's mean s∘λ.
 const WARM_MU_FACTOR: f64 = 10.0;
+/// Warm start: complementarity floor per unit of the new primal residual at the
+/// old point (measured: UAV take-off 10.6 → 7.5 iterations per step, whole
+/// 200-step UAV loop 4.7 → 3.7, ball-on-plate t1/t2 9.6/12.3 → 8.0/9.6).
+const WARM_MU_RESIDUAL: f64 = 2e-4;
 /// Warm start: absolute complementarity floor.
 const WARM_MU_MIN: f64 = 1e-8;
 /// Ruiz equilibration passes.
@@ -1516,7 +1520,15 @@ impl StructuredQp {
 
     /// Warm start: the last (z, y) with the slacks recomputed for the new data,
     /// s = max(b_I − A_I z, ·) and λ pushed away from the boundary so that every
-    /// s_i λ_i ≥ μ_w: re-centring keeps the first Newton steps long.
+    /// s_i λ_i ≥ μ_w, with μ_w = max(10·mean(s∘λ) of the last point, 2e-4 · the new
+    /// primal residual at z, 1e-8): re-centring keeps the first Newton steps long.
+    ///
+    /// Measured against shifted starts (UAV, 200 closed-loop steps, 8 obstacles,
+    /// with this re-centring but before the residual term, qp_tol 1e-6): the
+    /// unshifted point needed 3.8 IPM iterations per step; shifted by one stage
+    /// (primal and the multipliers of matching rows) 14.0, the shifted primal with
+    /// unshifted multipliers 8.0, the Lemma-3 candidate plan as primal 8.0. At
+    /// Ts = 10 ms the unshifted pair is close and, unlike the others, consistent.
     fn warm_point(&mut self) {
         let me = self.me;
         let c = self.csc;
@@ -1534,7 +1546,21 @@ impl StructuredQp {
         }
         let mut az = std::mem::take(&mut self.az);
         self.a_mul(&self.z, &mut az);
-        let mu_w = (WARM_MU_FACTOR * mu / self.mi.max(1) as f64).max(WARM_MU_MIN);
+        // The new data's primal residual at the old point (row-relative; an
+        // inequality counts only when violated) raises the floor: a QP that moved
+        // far from the old solution (the UAV's take-off) needs a wider
+        // neighbourhood of the central path than one that barely moved.
+        let mut pw = 0.0f64;
+        for r in 0..me {
+            pw = pw.max((az[r] - self.b[r]).abs() / (1.0 + self.b[r].abs()));
+        }
+        for i in 0..self.mi {
+            let r = me + i;
+            pw = pw.max((az[r] - self.b[r]).max(0.0) / (1.0 + self.b[r].abs()));
+        }
+        let mu_w = (WARM_MU_FACTOR * mu / self.mi.max(1) as f64)
+            .max(WARM_MU_MIN)
+            .max(WARM_MU_RESIDUAL * pw);
         let floor = mu_w.sqrt();
         for i in 0..self.mi {
             let s0 = self.b[me + i] - az[me + i];
