@@ -658,6 +658,10 @@ pub struct StructuredQp {
     warm_next: bool,
     /// Whether (z, y, λ, s) hold the end point of a previous solve.
     has_point: bool,
+    /// Elastic slack of each inequality row (nonzero index into A, `u32::MAX` if none).
+    elastic: Vec<u32>,
+    /// Column of each nonzero of A.
+    a_col: Vec<u32>,
 }
 
 fn stage_of(l: &crate::qp::Layout, v: usize) -> Option<usize> {
@@ -842,6 +846,27 @@ impl StructuredQp {
             }
         }
         let nleaf = leaves.len();
+        // Elastic slacks: for each inequality row, a leaf (a slack with a positive
+        // quadratic cost, the avoidance slacks) entering it with a negative
+        // coefficient, as its nonzero index into A.
+        let mut elastic = vec![u32::MAX; mi];
+        for j in 0..n {
+            if !is_leaf[j] {
+                continue;
+            }
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                let r = data.a.rowval[t];
+                if r >= me && data.a.nzval[t] < 0.0 && elastic[r - me] == u32::MAX {
+                    elastic[r - me] = t as u32;
+                }
+            }
+        }
+        let mut a_col = vec![0u32; data.a.rowval.len()];
+        for j in 0..n {
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                a_col[t] = j as u32;
+            }
+        }
         let mut kpos = vec![0usize; n + me];
         let mut boff = vec![0usize; nb + 2];
         let mut primal = vec![true; n + me];
@@ -1157,6 +1182,8 @@ impl StructuredQp {
             refine: true,
             warm_next: false,
             has_point: false,
+            elastic,
+            a_col,
         };
         qp.rescale();
         Ok(qp)
@@ -1522,6 +1549,7 @@ impl StructuredQp {
     /// s = max(b_I − A_I z, ·) and λ pushed away from the boundary so that every
     /// s_i λ_i ≥ μ_w, with μ_w = max(10·mean(s∘λ) of the last point, 2e-4 · the new
     /// primal residual at z, 1e-8): re-centring keeps the first Newton steps long.
+    /// Elastic slacks of violated rows are raised first.
     ///
     /// Measured against shifted starts (UAV, 200 closed-loop steps, 8 obstacles,
     /// with this re-centring but before the residual term, qp_tol 1e-6): the
@@ -1546,6 +1574,27 @@ impl StructuredQp {
         }
         let mut az = std::mem::take(&mut self.az);
         self.a_mul(&self.z, &mut az);
+        // A row that the new data violates at the old point (a newly sensed
+        // obstacle, a re-linearised one) and that has an elastic slack: raise the
+        // slack until the row holds. Without this the first iterations crawl with
+        // tiny steps (a replayed UAV flight: p99 11.8 → 6.5 ms, 4.0 → 3.5 IPM
+        // iterations per step).
+        let mut moved = false;
+        for i in 0..self.mi {
+            let t = self.elastic[i];
+            if t == u32::MAX {
+                continue;
+            }
+            let v = az[me + i] - self.b[me + i];
+            let a = self.a_nzval[t as usize];
+            if v > 0.0 && a < 0.0 {
+                self.z[self.a_col[t as usize] as usize] += v / -a;
+                moved = true;
+            }
+        }
+        if moved {
+            self.a_mul(&self.z, &mut az);
+        }
         // The new data's primal residual at the old point (row-relative; an
         // inequality counts only when violated) raises the floor: a QP that moved
         // far from the old solution (the UAV's take-off) needs a wider

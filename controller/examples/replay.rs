@@ -1,0 +1,152 @@
+//! Replays a recorded closed-loop run through [`Controller::step`], without IPC,
+//! and prints the whole-run percentiles of the step time (issue 11: the bench's
+//! 20-step window lies in the take-off transient; a whole flight is the headline):
+//!
+//! ```text
+//! scripts/supervise.sh --out runs/uav          # any recorded run
+//! cargo run --release -p controller --example replay -- runs/uav [clarabel|structured]
+//! ```
+//!
+//! Reads the run's `summary.json` (the scenario path), `trajectory.csv` (the
+//! measured state of every sample) and `obstacles.csv` (the sphere set the
+//! controller received with it), and steps one controller through the same
+//! sequence, so its warm starts see what the controller process saw. The
+//! plans differ from the recorded ones only by floating-point noise
+//! (same code, same inputs). Prints one line: percentiles of the wall time per
+//! step, SQP and interior-point iterations, and how many steps used 1, 2 or 3 QPs.
+//! `TRACE_AT=SEQ` prints the solver's trace (every interior-point iteration) for
+//! the step with that sequence number.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use common::msg::Obstacle;
+use common::scenario::{QpBackend, Scenario};
+use controller::Controller;
+
+/// The measured state of every sample, by sequence number.
+fn states(path: &Path) -> anyhow::Result<Vec<(u64, Vec<f64>)>> {
+    let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines
+        .next()
+        .context("empty trajectory.csv")?
+        .split(',')
+        .collect();
+    let col = |name: &str| head.iter().position(|h| *h == name);
+    let (Some(kind), Some(seq), Some(x0)) = (col("kind"), col("seq"), col("x0")) else {
+        bail!("trajectory.csv: no kind/seq/x0 columns");
+    };
+    let nx = head
+        .iter()
+        .filter(|h| h.starts_with('x') && h[1..].parse::<u32>().is_ok())
+        .count();
+    let mut out = Vec::new();
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        if f.get(kind) != Some(&"sample") {
+            continue;
+        }
+        let s: u64 = f[seq].parse().with_context(|| format!("seq in {l}"))?;
+        let x = f[x0..x0 + nx]
+            .iter()
+            .map(|v| v.parse::<f64>())
+            .collect::<Result<Vec<_>, _>>()
+            .with_context(|| format!("state in {l}"))?;
+        out.push((s, x));
+    }
+    Ok(out)
+}
+
+/// The sphere sets of `obstacles.csv` (seq, count, overflow, then cx, cy, cz, r per sphere).
+fn obstacles(path: &Path) -> anyhow::Result<HashMap<u64, Vec<Obstacle>>> {
+    let mut out = HashMap::new();
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(out); // a scenario without a sensor
+    };
+    for l in text.lines().skip(1) {
+        let f: Vec<f64> = l
+            .split(',')
+            .map(|v| v.parse::<f64>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("obstacles.csv row {l}"))?;
+        if f.len() < 3 || !(f.len() - 3).is_multiple_of(4) {
+            bail!("obstacles.csv row {l}: expected seq,count,overflow then 4 values per sphere");
+        }
+        let set = f[3..]
+            .chunks_exact(4)
+            .map(|c| Obstacle::sphere([c[0], c[1], c[2]], c[3]))
+            .collect();
+        out.insert(f[0] as u64, set);
+    }
+    Ok(out)
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let Some(dir) = args.get(1).map(PathBuf::from) else {
+        bail!("usage: replay RUN_DIR [structured|clarabel]");
+    };
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("summary.json")).context("summary.json")?,
+    )?;
+    let sc_path = summary["scenario"]
+        .as_str()
+        .context("summary.json: no scenario")?;
+    let mut s = Scenario::load(sc_path)?;
+    match args.get(2).map(String::as_str) {
+        Some("clarabel") => s.controller.solver.qp_backend = QpBackend::Clarabel,
+        Some("structured") => s.controller.solver.qp_backend = QpBackend::Structured,
+        Some(other) => bail!("unknown backend {other}"),
+        None => {}
+    }
+    let xs = states(&dir.join("trajectory.csv"))?;
+    let obs = obstacles(&dir.join("obstacles.csv"))?;
+    let mut ctl = Controller::from_scenario(&s)?;
+    let target = s.controller.target.clone();
+    let none = Vec::new();
+    let mut t = Vec::with_capacity(xs.len());
+    let (mut sqp, mut ipm) = (0u64, 0u64);
+    let mut by_qps = [0usize; 4];
+    for (seq, x) in &xs {
+        let o = obs.get(seq).unwrap_or(&none);
+        if std::env::var("TRACE_AT")
+            .ok()
+            .and_then(|v| v.parse::<u64>().ok())
+            == Some(*seq)
+        {
+            let _ = tracing_subscriber::fmt()
+                .with_env_filter("controller=trace")
+                .try_init();
+        }
+        let t0 = Instant::now();
+        let out = ctl.step(x, o, &target, Duration::from_secs(1));
+        t.push(t0.elapsed().as_secs_f64() * 1e3);
+        sqp += u64::from(out.sqp_iters);
+        ipm += u64::from(out.qp_iters);
+        by_qps[(out.sqp_iters as usize).min(3)] += 1;
+    }
+    if t.is_empty() {
+        bail!("no samples in {}", dir.display());
+    }
+    let n = t.len();
+    t.sort_by(f64::total_cmp);
+    let q = |p: f64| t[((n as f64 - 1.0) * p).round() as usize];
+    println!(
+        "[replay] {} ({:?} backend), {n} steps: median {:.3} ms  p90 {:.3}  p99 {:.3}  max {:.3} | QPs/step {:.2} (1/2/3 QPs: {}/{}/{})  IPM iters/step {:.2}",
+        dir.display(),
+        s.controller.solver.qp_backend,
+        q(0.5),
+        q(0.9),
+        q(0.99),
+        t[n - 1],
+        sqp as f64 / n as f64,
+        by_qps[1],
+        by_qps[2],
+        by_qps[3],
+        ipm as f64 / n as f64
+    );
+    Ok(())
+}
