@@ -85,10 +85,16 @@
 //!   and then receive only new values (tested against a rebuild).
 //! * **QP warm start.** The default backend ([`qp_structured`]) starts each QP
 //!   from the last interior-point solution — of the previous SQP iteration or of
-//!   the previous step, unshifted (at Ts = 10 ms the plan barely moves) — with
-//!   the slacks recomputed for the new data and every s_i λ_i lifted to at least
-//!   10× the last mean complementarity: UAV 15 → 6 interior-point iterations per
-//!   QP in closed loop. Clarabel 0.11 has no warm start.
+//!   the previous step, unshifted (at Ts = 10 ms the plan barely moves; shifted
+//!   starts were measured and need 2–4× more iterations) — with the elastic
+//!   (avoidance) slacks of rows the new data violates raised until they hold, the
+//!   slacks recomputed, and only the smaller of each (s_i, λ_i) lifted so that
+//!   s_i λ_i ≥ μ_w = max(10× the last mean complementarity, 2e-4× the new primal
+//!   residual, 1e-8): a whole UAV flight takes 3.5 interior-point iterations per
+//!   step. Clarabel 0.11 has no warm start.
+//! * **QP accuracy.** `qp_tol` (default 1e-8) bounds each row's primal residual
+//!   relative to that row and the duality gap relative to the whole cost: the
+//!   exact L1 penalties turn a residual r into up to ρ·r of V_N.
 //! * **Deadline.** Each backend checks the deadline once per interior-point
 //!   iteration (Clarabel through its termination callback: its `time_limit`
 //!   counts setup time); no QP is started when the running
