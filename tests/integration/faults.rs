@@ -3,11 +3,11 @@
 //! Every test has its own prefix and output dir.
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::support::{
-    bin_dir, ensure_binaries, read_json, repo, scenario_copy, supervise, temp_out, unique,
+    Guarded, bin_dir, ensure_binaries, read_json, repo, scenario_copy, supervise, temp_out, unique,
     wait_limited,
 };
 
@@ -254,16 +254,18 @@ fn plant_swap_python_to_plant_sim_on_the_same_prefix() {
             o.display().to_string(),
         ]
     };
-    let spawn = |prog: &Path, extra: &[&str], o: &Path, log: &str| -> Child {
-        Command::new(prog)
-            .args(extra)
-            .args(args(o))
-            .current_dir(&ex)
-            .env("IOX2_LOG_LEVEL", "Error")
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(out.join(log)).expect("log"))
-            .spawn()
-            .expect("spawn")
+    let spawn = |prog: &Path, extra: &[&str], o: &Path, log: &str| -> Guarded {
+        Guarded(
+            Command::new(prog)
+                .args(extra)
+                .args(args(o))
+                .current_dir(&ex)
+                .env("IOX2_LOG_LEVEL", "Error")
+                .stdout(Stdio::null())
+                .stderr(std::fs::File::create(out.join(log)).expect("log"))
+                .spawn()
+                .expect("spawn"),
+        )
     };
     let mut ctrl = spawn(&bin_dir().join("controller"), &[], &out, "controller.log");
     let py_out = out.join("python");

@@ -19,7 +19,9 @@ use std::time::{Duration, Instant};
 use common::msg::State;
 use common::topics::{Sender, StateTopic, create_node};
 
-use crate::support::{bin_dir, ensure_binaries, read_json, repo, temp_out, unique, wait_limited};
+use crate::support::{
+    Guarded, bin_dir, ensure_binaries, read_json, repo, temp_out, unique, wait_limited,
+};
 
 /// The example's obstacle (scenario.toml `[[controller.avoidance.regions]]`).
 const OBSTACLE_C: [f64; 2] = [2.0, 0.15];
@@ -143,15 +145,17 @@ fn python_plant_tracks_target_around_obstacle() {
     let sc = common::Scenario::load(&scenario_path).expect("example scenario is valid");
     let out = temp_out("python_plant");
     let prefix = unique("python_plant");
-    let mut child = Command::new(repo().join("scripts/supervise.sh"))
-        .arg(&scenario_path)
-        .args(["--out"])
-        .arg(&out)
-        .args(["--prefix", &prefix, "--no-build", "--quiet"])
-        .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
-        .stdin(Stdio::null())
-        .spawn()
-        .expect("start scripts/supervise.sh");
+    let mut child = Guarded(
+        Command::new(repo().join("scripts/supervise.sh"))
+            .arg(&scenario_path)
+            .args(["--out"])
+            .arg(&out)
+            .args(["--prefix", &prefix, "--no-build", "--quiet"])
+            .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
+            .stdin(Stdio::null())
+            .spawn()
+            .expect("start scripts/supervise.sh"),
+    );
     let status = wait_limited(&mut child, Duration::from_secs(240), "supervise.sh");
     let log = |name: &str| std::fs::read_to_string(out.join(name)).unwrap_or_default();
     assert!(

@@ -141,8 +141,47 @@ pub fn scenario_copy(name: &str, out: &Path, edits: &[(&str, &str)]) -> PathBuf 
     dst
 }
 
-pub fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Child {
-    Command::new("bash")
+/// A child process stopped when dropped, so a failing test (a panic while it runs)
+/// leaves no supervisor, plant, controller or sensor behind to load the machine for
+/// the tests after it. SIGTERM first (the supervisor forwards it to its children),
+/// then SIGKILL after 3 s.
+pub struct Guarded(pub Child);
+
+impl std::ops::Deref for Guarded {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Guarded {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for Guarded {
+    fn drop(&mut self) {
+        if !matches!(self.0.try_wait(), Ok(None)) {
+            return;
+        }
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.0.id().to_string()])
+            .status();
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(3) {
+            if !matches!(self.0.try_wait(), Ok(None)) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+pub fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Guarded {
+    let child = Command::new("bash")
         .arg(repo().join("scripts/supervise.sh"))
         .arg(scenario)
         .args([
@@ -157,5 +196,6 @@ pub fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Child {
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
-        .expect("start supervisor")
+        .expect("start supervisor");
+    Guarded(child)
 }
