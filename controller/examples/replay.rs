@@ -15,7 +15,7 @@
 //! (same code, same inputs). Prints one line: percentiles of the wall time per
 //! step, SQP and interior-point iterations, and how many steps used 1, 2 or 3 QPs.
 //! `TRACE_AT=SEQ` prints the solver's trace (every interior-point iteration) for
-//! the step with that sequence number.
+//! the step with that sequence number; `REPLAY_STEPS=K` stops after K steps.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -102,7 +102,13 @@ fn main() -> anyhow::Result<()> {
         Some(other) => bail!("unknown backend {other}"),
         None => {}
     }
-    let xs = states(&dir.join("trajectory.csv"))?;
+    let mut xs = states(&dir.join("trajectory.csv"))?;
+    if let Some(k) = std::env::var("REPLAY_STEPS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        xs.truncate(k);
+    }
     let obs = obstacles(&dir.join("obstacles.csv"))?;
     let mut ctl = Controller::from_scenario(&s)?;
     let target = s.controller.target.clone();

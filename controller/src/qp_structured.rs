@@ -21,7 +21,9 @@
 //! ```
 //!
 //! twice per iteration (affine predictor with r_c = s∘λ; corrector with
-//! r_c = s∘λ + ds_a∘dλ_a − σμ, σ = (μ_aff/μ)³), with one factorisation. The
+//! r_c = s∘λ + ds_a∘dλ_a − σμ, σ = (μ_aff/μ)³), with one factorisation. A solve
+//! whose steps stay shorter than 0.05 for three iterations is re-centred once
+//! (every s_i, λ_i ≥ √μ). The
 //! static regularisation δ (1e-11, on the equilibrated matrix) and a dynamic
 //! one on tiny pivots keep the LDLᵀ without pivoting stable (a quasi-definite matrix is strongly
 //! factorisable, Vanderbei 1995); up to three steps of iterative refinement
@@ -111,6 +113,10 @@ const IR_MAX: usize = 3;
 const REFINE_BELOW: f64 = 1e-4;
 /// Merit accepted as [`QpStatus::AlmostSolved`] when the iteration stalls or breaks down.
 const REDUCED_TOL: f64 = 1e-5;
+/// Step length below which an iteration counts as crawling.
+const CRAWL_ALPHA: f64 = 0.05;
+/// Crawling iterations in a row that trigger the one re-centring per solve.
+const CRAWL_STEPS: u32 = 3;
 /// Fraction to the boundary of the step length.
 const TAU: f64 = 0.99;
 /// Fraction to the boundary once the merit is below [`REFINE_BELOW`].
@@ -1737,6 +1743,8 @@ impl QpSolver for StructuredQp {
         self.warm_next = false;
         let mut best = f64::INFINITY;
         let mut since_best = 0u32;
+        let mut short = 0u32;
+        let mut recentred = false;
         let status;
         let mut iters = 0u32;
         let mi = self.mi;
@@ -1863,6 +1871,32 @@ impl QpSolver for StructuredQp {
             for i in 0..mi {
                 self.s[i] = (self.s[i] + alpha * self.ds[i]).max(1e-300);
                 self.lam[i] = (self.lam[i] + alpha * self.dl[i]).max(1e-300);
+            }
+            // Crawling (CRAWL_STEPS steps in a row shorter than CRAWL_ALPHA, seen when
+            // an L1 bound row and its slack's sign row are both nearly active): re-centre
+            // the iterate once per solve, every s_i, λ_i ≥ √μ. Measured on the N = 150
+            // take-off (200 replayed steps): 21.0 → 16.4 IPM iterations per step; the
+            // N = 50 flight and the ball-on-plate are unchanged (3.50 → 3.51, 8.07 → 8.13).
+            if alpha < CRAWL_ALPHA {
+                short += 1;
+            } else {
+                short = 0;
+            }
+            if short >= CRAWL_STEPS && !recentred && mi > 0 {
+                let mu: f64 = self
+                    .s
+                    .iter()
+                    .zip(&self.lam)
+                    .map(|(a, b)| a * b)
+                    .sum::<f64>()
+                    / mi as f64;
+                let fl = mu.sqrt();
+                for i in 0..mi {
+                    self.s[i] = self.s[i].max(fl);
+                    self.lam[i] = self.lam[i].max(fl);
+                }
+                recentred = true;
+                short = 0;
             }
         }
         if status == QpStatus::Solved {
