@@ -1045,16 +1045,10 @@ impl StructuredQp {
                 nz2: t2 as u32,
             })
             .collect();
-        // destinations of the pairs: recompute the columns from nz indices
-        let mut col_of_nz = vec![0usize; data.a.rowval.len()];
-        for j in 0..n {
-            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
-                col_of_nz[t] = j;
-            }
-        }
+        // destinations of the pairs, from the columns of their nonzeros
         for p in pairs.iter_mut() {
-            let c1 = col_of_nz[p.nz1 as usize];
-            let c2 = col_of_nz[p.nz2 as usize];
+            let c1 = a_col[p.nz1 as usize] as usize;
+            let c2 = a_col[p.nz2 as usize] as usize;
             p.dest = dest(kpos[c1], kpos[c2]) as u32;
         }
         pairs.sort_by_key(|p| p.dest);
@@ -1123,11 +1117,7 @@ impl StructuredQp {
             p_orig: data.p.nzval.clone(),
             a_orig: data.a.nzval.clone(),
             q_orig: data.q.clone(),
-            c_orig: if data.obj_offset.is_finite() {
-                data.obj_offset
-            } else {
-                0.0
-            },
+            c_orig: finite_or_zero(data.obj_offset),
             b_orig: data.b.clone(),
             dsc: vec![1.0; n],
             esc: vec![1.0; m],
@@ -1703,6 +1693,11 @@ struct Residuals {
     aty_norm: f64,
 }
 
+/// `v`, or 0 if it is not finite (an unusable cost constant only loses its scaling role).
+fn finite_or_zero(v: f64) -> f64 {
+    if v.is_finite() { v } else { 0.0 }
+}
+
 fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |a, x| a.max(x.abs()))
 }
@@ -1720,11 +1715,7 @@ impl QpSolver for StructuredQp {
             return Err(QpError("structured: data size changed".into()));
         }
         self.q_orig.copy_from_slice(&data.q);
-        self.c_orig = if data.obj_offset.is_finite() {
-            data.obj_offset
-        } else {
-            0.0
-        };
+        self.c_orig = finite_or_zero(data.obj_offset);
         self.a_orig.copy_from_slice(&data.a.nzval);
         self.b_orig.copy_from_slice(&data.b);
         self.rescale();
@@ -1825,16 +1816,7 @@ impl QpSolver for StructuredQp {
             }
             self.recover();
             let a_aff = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
-            let mu = if mi > 0 {
-                self.s
-                    .iter()
-                    .zip(&self.lam)
-                    .map(|(a, b)| a * b)
-                    .sum::<f64>()
-                    / mi as f64
-            } else {
-                0.0
-            };
+            let mu = self.mean_complementarity();
             let mut mu_aff = 0.0;
             for i in 0..mi {
                 mu_aff += (self.s[i] + a_aff * self.ds[i]) * (self.lam[i] + a_aff * self.dl[i]);
@@ -1883,14 +1865,7 @@ impl QpSolver for StructuredQp {
                 short = 0;
             }
             if short >= CRAWL_STEPS && !recentred && mi > 0 {
-                let mu: f64 = self
-                    .s
-                    .iter()
-                    .zip(&self.lam)
-                    .map(|(a, b)| a * b)
-                    .sum::<f64>()
-                    / mi as f64;
-                let fl = mu.sqrt();
+                let fl = self.mean_complementarity().sqrt();
                 for i in 0..mi {
                     self.s[i] = self.s[i].max(fl);
                     self.lam[i] = self.lam[i].max(fl);
@@ -1933,6 +1908,19 @@ impl QpSolver for StructuredQp {
 }
 
 impl StructuredQp {
+    /// Mean of s∘λ (0 without inequality rows).
+    fn mean_complementarity(&self) -> f64 {
+        if self.mi == 0 {
+            return 0.0;
+        }
+        self.s
+            .iter()
+            .zip(&self.lam)
+            .map(|(a, b)| a * b)
+            .sum::<f64>()
+            / self.mi as f64
+    }
+
     /// Whether the predictor direction dz certifies dual infeasibility
     /// (P dz ≈ 0, A_E dz ≈ 0, A_I dz ≤ 0, qᵀdz < 0).
     fn check_dual_infeasible(&mut self) -> bool {

@@ -99,23 +99,18 @@ pub fn temp_out(name: &str) -> PathBuf {
     d
 }
 
-/// Waits for `child` at most `limit`; on timeout sends SIGTERM (the supervisor then stops its
-/// children), then panics.
-pub fn wait_limited(child: &mut std::process::Child, limit: Duration, what: &str) -> ExitStatus {
+/// Waits for `child` at most `limit`; on timeout panics, and the guard's drop stops
+/// the process (SIGTERM, so a supervisor stops its children; then SIGKILL).
+pub fn wait_limited(child: &mut Guarded, limit: Duration, what: &str) -> ExitStatus {
     let start = Instant::now();
     loop {
         if let Some(st) = child.try_wait().expect("wait for child") {
             return st;
         }
-        if start.elapsed() > limit {
-            let _ = Command::new("kill")
-                .args(["-TERM", &child.id().to_string()])
-                .status();
-            std::thread::sleep(Duration::from_secs(2));
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("{what} did not finish within {limit:?}");
-        }
+        assert!(
+            start.elapsed() <= limit,
+            "{what} did not finish within {limit:?}"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
 }
