@@ -15,7 +15,8 @@
 //! (same code, same inputs). Prints one line: percentiles of the wall time per
 //! step, SQP and interior-point iterations, and how many steps used 1, 2 or 3 QPs.
 //! `TRACE_AT=SEQ` prints the solver's trace (every interior-point iteration) for
-//! the step with that sequence number; `REPLAY_STEPS=K` stops after K steps.
+//! the step with that sequence number; `REPLAY_STEPS=K` stops after K steps;
+//! `REPLAY_REPEAT=R` runs the sequence R times (for profilers).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -116,7 +117,11 @@ fn main() -> anyhow::Result<()> {
     let mut t = Vec::with_capacity(xs.len());
     let (mut sqp, mut ipm) = (0u64, 0u64);
     let mut by_qps = [0usize; 4];
-    for (seq, x) in &xs {
+    let repeat = std::env::var("REPLAY_REPEAT")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .unwrap_or(1);
+    for (seq, x) in std::iter::repeat_n(&xs, repeat).flatten() {
         let o = obs.get(seq).unwrap_or(&none);
         if std::env::var("TRACE_AT")
             .ok()
@@ -138,10 +143,11 @@ fn main() -> anyhow::Result<()> {
         bail!("no samples in {}", dir.display());
     }
     let n = t.len();
+    let total: f64 = t.iter().sum();
     t.sort_by(f64::total_cmp);
     let q = |p: f64| t[((n as f64 - 1.0) * p).round() as usize];
     println!(
-        "[replay] {} ({:?} backend), {n} steps: median {:.3} ms  p90 {:.3}  p99 {:.3}  max {:.3} | QPs/step {:.2} (1/2/3 QPs: {}/{}/{})  IPM iters/step {:.2}",
+        "[replay] {} ({:?} backend), {n} steps: median {:.3} ms  p90 {:.3}  p99 {:.3}  max {:.3} | QPs/step {:.2} (1/2/3 QPs: {}/{}/{})  IPM iters/step {:.2} | {:.1} µs per IPM iteration",
         dir.display(),
         s.controller.solver.qp_backend,
         q(0.5),
@@ -152,7 +158,8 @@ fn main() -> anyhow::Result<()> {
         by_qps[1],
         by_qps[2],
         by_qps[3],
-        ipm as f64 / n as f64
+        ipm as f64 / n as f64,
+        1e3 * total / ipm.max(1) as f64
     );
     Ok(())
 }

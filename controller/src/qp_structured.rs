@@ -189,6 +189,22 @@ fn dot2(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
+/// colj ← colj − Σ_t w_t · src\[o_t..o_t + len\] for the four pending (w_t, o_t).
+#[inline(always)]
+fn axpy4(colj: &mut [f64], src: &[f64], pend: &[(f64, usize); 4], len: usize) {
+    let colj = &mut colj[..len];
+    let [(w0, o0), (w1, o1), (w2, o2), (w3, o3)] = *pend;
+    let (a0, a1, a2, a3) = (
+        &src[o0..o0 + len],
+        &src[o1..o1 + len],
+        &src[o2..o2 + len],
+        &src[o3..o3 + len],
+    );
+    for i in 0..len {
+        colj[i] -= w0 * a0[i] + w1 * a1[i] + w2 * a2[i] + w3 * a3[i];
+    }
+}
+
 /// Block-tridiagonal-arrow LDLᵀ with dense stage blocks.
 #[derive(Debug, Clone)]
 struct BlockLdl {
@@ -243,25 +259,36 @@ impl BlockLdl {
 
     /// Dense LDLᵀ in place of the column-major n×n block `m` (lower part used),
     /// left-looking: column j is updated by the finished columns k < j with
-    /// L\[j,k\] ≠ 0 (one axpy each, so the sparse slack columns placed first in
-    /// the block cost almost nothing), then its pivot is taken with dynamic
-    /// regularisation by expected sign. On return the strict lower part holds
-    /// the unit L, `d` the pivots.
+    /// L\[j,k\] ≠ 0 (so the sparse slack columns placed first in the block cost
+    /// almost nothing), four columns per pass over column j, then its pivot is
+    /// taken with dynamic regularisation by expected sign. On return the strict
+    /// lower part holds the unit L, `d` the pivots.
     fn factor_dense(m: &mut [f64], n: usize, d: &mut [f64], signs: &[i8], n_dyn: &mut usize) {
         let m = &mut m[..n * n];
         let d = &mut d[..n];
         for j in 0..n {
             let (done, rest) = m.split_at_mut(j * n);
             let colj = &mut rest[j..n];
+            let len = colj.len();
+            // pending (weight, column start) of up to four nonzero L[j, k]
+            let mut pend = [(0.0f64, 0usize); 4];
+            let mut np = 0;
             for k in 0..j {
                 let ljk = done[k * n + j];
                 if ljk == 0.0 {
                     continue;
                 }
-                let wk = ljk * d[k];
-                let colk = &done[k * n + j..(k + 1) * n];
-                for (a, b) in colj.iter_mut().zip(colk) {
-                    *a -= wk * b;
+                pend[np] = (ljk * d[k], k * n + j);
+                np += 1;
+                if np == 4 {
+                    axpy4(colj, done, &pend, len);
+                    np = 0;
+                }
+            }
+            for &(w, o) in &pend[..np] {
+                let c = &done[o..o + len];
+                for i in 0..len {
+                    colj[i] -= w * c[i];
                 }
             }
             let mut p = colj[0];
@@ -285,37 +312,100 @@ impl BlockLdl {
 
     /// In place: r ← L⁻¹ r, L unit lower (column-major n×n).
     fn fwd(l: &[f64], n: usize, r: &mut [f64]) {
-        for j in 0..n {
-            let v = r[j];
-            if v == 0.0 {
-                continue;
-            }
-            let col = &l[j * n + j + 1..(j + 1) * n];
-            for (a, b) in r[j + 1..n].iter_mut().zip(col) {
-                *a -= b * v;
-            }
-        }
+        Self::fwd_from(l, n, r, 0);
     }
 
-    /// In place: r ← L⁻¹ r where r\[..st\] = 0.
+    /// In place: r ← L⁻¹ r where r\[..st\] = 0; four columns per pass.
     fn fwd_from(l: &[f64], n: usize, r: &mut [f64], st: usize) {
-        for j in st..n {
+        let l = &l[..n * n];
+        let r = &mut r[..n];
+        let mut j = st;
+        while j + 4 <= n {
+            // the 4×4 diagonal triangle
+            let c0 = j * n;
+            let c1 = c0 + n;
+            let c2 = c1 + n;
+            let c3 = c2 + n;
+            let r0 = r[j];
+            let r1 = r[j + 1] - l[c0 + j + 1] * r0;
+            let r2 = r[j + 2] - l[c0 + j + 2] * r0 - l[c1 + j + 2] * r1;
+            let r3 = r[j + 3] - l[c0 + j + 3] * r0 - l[c1 + j + 3] * r1 - l[c2 + j + 3] * r2;
+            r[j + 1] = r1;
+            r[j + 2] = r2;
+            r[j + 3] = r3;
+            if r0 != 0.0 || r1 != 0.0 || r2 != 0.0 || r3 != 0.0 {
+                let t = j + 4;
+                let len = n - t;
+                let (a0, a1, a2, a3) = (
+                    &l[c0 + t..c0 + n],
+                    &l[c1 + t..c1 + n],
+                    &l[c2 + t..c2 + n],
+                    &l[c3 + t..c3 + n],
+                );
+                let (a0, a1, a2, a3) = (&a0[..len], &a1[..len], &a2[..len], &a3[..len]);
+                let rr = &mut r[t..n];
+                for i in 0..len {
+                    rr[i] -= a0[i] * r0 + a1[i] * r1 + a2[i] * r2 + a3[i] * r3;
+                }
+            }
+            j += 4;
+        }
+        while j < n {
             let v = r[j];
-            if v == 0.0 {
-                continue;
+            if v != 0.0 {
+                let col = &l[j * n + j + 1..(j + 1) * n];
+                for (a, b) in r[j + 1..n].iter_mut().zip(col) {
+                    *a -= b * v;
+                }
             }
-            let col = &l[j * n + j + 1..(j + 1) * n];
-            for (a, b) in r[j + 1..n].iter_mut().zip(col) {
-                *a -= b * v;
-            }
+            j += 1;
         }
     }
 
-    /// In place: r ← L⁻ᵀ r.
+    /// In place: r ← L⁻ᵀ r; four columns per pass, from the last.
     fn bwd(l: &[f64], n: usize, r: &mut [f64]) {
-        for j in (0..n).rev() {
+        let l = &l[..n * n];
+        let r = &mut r[..n];
+        // the n mod 4 last columns one by one
+        let mut j = n;
+        while !j.is_multiple_of(4) {
+            j -= 1;
             let col = &l[j * n + j + 1..(j + 1) * n];
             r[j] -= dot2(&r[j + 1..n], col);
+        }
+        while j >= 4 {
+            j -= 4;
+            let c0 = j * n;
+            let c1 = c0 + n;
+            let c2 = c1 + n;
+            let c3 = c2 + n;
+            let t = j + 4;
+            let len = n - t;
+            let (a0, a1, a2, a3) = (
+                &l[c0 + t..c0 + n],
+                &l[c1 + t..c1 + n],
+                &l[c2 + t..c2 + n],
+                &l[c3 + t..c3 + n],
+            );
+            let (a0, a1, a2, a3) = (&a0[..len], &a1[..len], &a2[..len], &a3[..len]);
+            let rr = &r[t..n];
+            let rr = &rr[..len];
+            let (mut s0, mut s1, mut s2, mut s3) = (0.0, 0.0, 0.0, 0.0);
+            for i in 0..len {
+                let x = rr[i];
+                s0 += a0[i] * x;
+                s1 += a1[i] * x;
+                s2 += a2[i] * x;
+                s3 += a3[i] * x;
+            }
+            let x3 = r[j + 3] - s3;
+            let x2 = r[j + 2] - s2 - l[c2 + j + 3] * x3;
+            let x1 = r[j + 1] - s1 - l[c1 + j + 2] * x2 - l[c1 + j + 3] * x3;
+            let x0 = r[j] - s0 - l[c0 + j + 1] * x1 - l[c0 + j + 2] * x2 - l[c0 + j + 3] * x3;
+            r[j] = x0;
+            r[j + 1] = x1;
+            r[j + 2] = x2;
+            r[j + 3] = x3;
         }
     }
 
@@ -572,6 +662,62 @@ struct Pair {
     nz2: u32,
 }
 
+/// The inequality contributions A_Iᵀ W A_I grouped by KKT destination: entry g
+/// receives Σ_t w\[row_t\]·coef_t over t in ptr\[g\]..ptr\[g+1\], where
+/// coef_t = a\[nz1_t\]·a\[nz2_t\] is refreshed whenever A changes (so one
+/// assembly reads one weight and one coefficient per pair and writes each
+/// destination once).
+#[derive(Debug, Clone, Default)]
+struct PairGroups {
+    dest: Vec<u32>,
+    ptr: Vec<u32>,
+    row: Vec<u32>,
+    nz: Vec<(u32, u32)>,
+    coef: Vec<f64>,
+}
+
+impl PairGroups {
+    /// Groups pairs sorted by destination.
+    fn new(pairs: &[Pair]) -> PairGroups {
+        let mut g = PairGroups::default();
+        g.ptr.push(0);
+        for (t, p) in pairs.iter().enumerate() {
+            if g.dest.last() != Some(&p.dest) {
+                if t > 0 {
+                    g.ptr.push(t as u32);
+                }
+                g.dest.push(p.dest);
+            }
+            g.row.push(p.row);
+            g.nz.push((p.nz1, p.nz2));
+        }
+        if !pairs.is_empty() {
+            g.ptr.push(pairs.len() as u32);
+        }
+        g.coef = vec![0.0; pairs.len()];
+        g
+    }
+
+    /// coef_t ← a\[nz1_t\]·a\[nz2_t\].
+    fn refresh(&mut self, a: &[f64]) {
+        for (c, &(i, j)) in self.coef.iter_mut().zip(&self.nz) {
+            *c = a[i as usize] * a[j as usize];
+        }
+    }
+
+    /// m\[dest_g\] += Σ_t w\[row_t\]·coef_t.
+    fn add_to(&self, m: &mut [f64], w: &[f64]) {
+        for (g, &d) in self.dest.iter().enumerate() {
+            let (lo, hi) = (self.ptr[g] as usize, self.ptr[g + 1] as usize);
+            let mut acc = 0.0;
+            for (&r, &c) in self.row[lo..hi].iter().zip(&self.coef[lo..hi]) {
+                acc += w[r as usize] * c;
+            }
+            m[d as usize] += acc;
+        }
+    }
+}
+
 /// The structured interior-point backend (see the module docs).
 #[derive(Debug, Clone)]
 pub struct StructuredQp {
@@ -621,7 +767,8 @@ pub struct StructuredQp {
     reg_dest: Vec<(u32, f64)>,
     /// (dest, nz) for the equality entries of A (value copied each assembly).
     eq_dest: Vec<(u32, u32)>,
-    pairs: Vec<Pair>,
+    /// A_Iᵀ W A_I, grouped by destination.
+    pairs: PairGroups,
     // iterates
     z: Vec<f64>,
     y: Vec<f64>,
@@ -1143,7 +1290,7 @@ impl StructuredQp {
             p_dest,
             reg_dest,
             eq_dest,
-            pairs,
+            pairs: PairGroups::new(&pairs),
             z: vec![0.0; n],
             y: vec![0.0; me],
             lam: vec![0.0; mi],
@@ -1299,6 +1446,11 @@ impl StructuredQp {
         for &(d, r) in &self.reg_dest {
             self.base[d as usize] += r;
         }
+        // A_E is constant within a solve: its entries live in the base matrix.
+        for &(d, t) in &self.eq_dest {
+            self.base[d as usize] += self.a_nzval[t as usize];
+        }
+        self.pairs.refresh(&self.a_nzval);
     }
 
     /// out = P z (P symmetric, upper triangle stored).
@@ -1361,14 +1513,7 @@ impl StructuredQp {
             }
         }
         m[ldl.tail..].copy_from_slice(&self.base[ldl.tail..]);
-        for &(d, t) in &self.eq_dest {
-            m[d as usize] += self.a_nzval[t as usize];
-        }
-        for p in &self.pairs {
-            m[p.dest as usize] += self.w[p.row as usize]
-                * self.a_nzval[p.nz1 as usize]
-                * self.a_nzval[p.nz2 as usize];
-        }
+        self.pairs.add_to(m, &self.w);
         self.ldl.factor();
     }
 
@@ -1477,8 +1622,12 @@ impl StructuredQp {
         // far bound, ~1e4 after scaling) must not loosen the test of the dynamics
         // rows, whose residual the controller's re-simulated plan accumulates.
         let mut prel = 0.0f64;
-        for (r, v) in self.rp.iter().enumerate() {
-            prel = prel.max(v.abs() / (1.0 + self.b[r].abs().max(az[r].abs())));
+        for ((v, b), a) in self.rp.iter().zip(&self.b).zip(&az) {
+            // |v| / den > prel ⇔ |v| > prel·den: divide only on a new maximum
+            let den = 1.0 + b.abs().max(a.abs());
+            if v.abs() > prel * den {
+                prel = prel.max(v.abs() / den);
+            }
         }
         let res = Residuals {
             pres: prel,
@@ -1498,9 +1647,10 @@ impl StructuredQp {
 
     /// Largest step in (0, 1] keeping s + α ds ≥ 0 and λ + α dλ ≥ 0.
     fn max_step(s: &[f64], ds: &[f64], l: &[f64], dl: &[f64]) -> f64 {
+        // −x/d < a ⇔ x < a·(−d) for d < 0: divide only when the bound tightens.
         let mut a: f64 = 1.0;
         for (x, d) in s.iter().zip(ds).chain(l.iter().zip(dl)) {
-            if *d < 0.0 {
+            if *d < 0.0 && *x < -a * *d {
                 a = a.min(-x / d);
             }
         }
