@@ -170,6 +170,9 @@ pub struct Controller {
     max_sqp: u32,
     sqp_tol: f64,
     mx_pinv: nalgebra::DMatrix<f64>,
+    /// Scratch: δx_a = M_x θ and δu_a = M_u θ of the candidate.
+    dxa: Vec<f64>,
+    dua: Vec<f64>,
     prev: Plan,
     has_prev: bool,
     cand: Plan,
@@ -258,6 +261,8 @@ impl Controller {
             dx0: vec![0.0; d.nx],
             inject: None,
             mx_pinv,
+            dxa: vec![0.0; d.nx],
+            dua: vec![0.0; d.nu],
             prev: z.clone(),
             has_prev: false,
             cand: z.clone(),
@@ -405,15 +410,13 @@ impl Controller {
             cand.theta.copy_from_slice(&self.prev.theta);
             cand.u[..(n - 1) * nu].copy_from_slice(&self.prev.u[nu..]);
             // u(N−1) = K(x(N) − x_a) + u_a with the previous x(N)
-            let xn = &self.prev.x[n * nx..(n + 1) * nx];
-            for i in 0..nu {
-                let mut s: f64 = (0..nth).map(|t| d.m_u[(i, t)] * cand.theta[t]).sum();
-                for j in 0..nx {
-                    let xa: f64 = (0..nth).map(|t| d.m_x[(j, t)] * cand.theta[t]).sum();
-                    s += d.k[(i, j)] * (xn[j] - xa);
-                }
-                cand.u[(n - 1) * nu + i] = s.clamp(d.u_lo[i], d.u_hi[i]);
-            }
+            d.steady_state(&cand.theta, &mut self.dxa, &mut self.dua);
+            d.terminal_law(
+                &self.prev.x[n * nx..(n + 1) * nx],
+                &self.dxa,
+                &self.dua,
+                &mut cand.u[(n - 1) * nu..n * nu],
+            );
             self.pb.simulate(cand);
         } else {
             // θ = M_x⁺ δx, scaled into λZ_s
@@ -442,15 +445,14 @@ impl Controller {
             for t in 0..nth {
                 cand.theta[t] *= alpha;
             }
+            d.steady_state(&cand.theta, &mut self.dxa, &mut self.dua);
             for k in 0..n {
-                for i in 0..nu {
-                    let mut s: f64 = (0..nth).map(|t| d.m_u[(i, t)] * cand.theta[t]).sum();
-                    for j in 0..nx {
-                        let xa: f64 = (0..nth).map(|t| d.m_x[(j, t)] * cand.theta[t]).sum();
-                        s += d.k[(i, j)] * (cand.x[k * nx + j] - xa);
-                    }
-                    cand.u[k * nu + i] = s.clamp(d.u_lo[i], d.u_hi[i]);
-                }
+                d.terminal_law(
+                    &cand.x[k * nx..(k + 1) * nx],
+                    &self.dxa,
+                    &self.dua,
+                    &mut cand.u[k * nu..(k + 1) * nu],
+                );
                 // simulate one step
                 for i in 0..nx {
                     let mut s = 0.0;

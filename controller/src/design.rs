@@ -380,6 +380,32 @@ impl Design {
             .collect()
     }
 
+    /// The terminal control law of the paper (Lemma 3) in deviation coordinates:
+    /// δu = δu_a + K(δx − δx_a), clamped to the input bounds \[u_lo, u_hi\].
+    /// `dx`, `dxa` are nx long, `dua` and `du` nu long (deviations from the
+    /// linearisation point x_eq, u_eq). The one implementation behind the
+    /// candidate's appended input, the cold-start roll-out and the safe stop.
+    pub fn terminal_law(&self, dx: &[f64], dxa: &[f64], dua: &[f64], du: &mut [f64]) {
+        for (i, u) in du.iter_mut().enumerate().take(self.nu) {
+            let mut s = dua[i];
+            for j in 0..self.nx {
+                s += self.k[(i, j)] * (dx[j] - dxa[j]);
+            }
+            *u = s.clamp(self.u_lo[i], self.u_hi[i]);
+        }
+    }
+
+    /// The artificial steady state of θ in deviation coordinates:
+    /// δx_a = M_x θ into `dxa` (nx), δu_a = M_u θ into `dua` (nu).
+    pub fn steady_state(&self, theta: &[f64], dxa: &mut [f64], dua: &mut [f64]) {
+        for (i, v) in dxa.iter_mut().enumerate().take(self.nx) {
+            *v = (0..self.ntheta).map(|t| self.m_x[(i, t)] * theta[t]).sum();
+        }
+        for (i, v) in dua.iter_mut().enumerate().take(self.nu) {
+            *v = (0..self.ntheta).map(|t| self.m_u[(i, t)] * theta[t]).sum();
+        }
+    }
+
     /// Builds the design from a validated scenario.
     pub fn from_scenario(s: &Scenario) -> Result<Design, DesignError> {
         let model = plant_sim::model::build_model(&s.plant, true)

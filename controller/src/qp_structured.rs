@@ -205,6 +205,14 @@ fn axpy4(colj: &mut [f64], src: &[f64], pend: &[(f64, usize); 4], len: usize) {
     }
 }
 
+/// Rows t..n of the four columns j..j+4 of the column-major n×n matrix `l`.
+#[inline(always)]
+fn below4(l: &[f64], n: usize, j: usize, t: usize) -> [&[f64]; 4] {
+    let len = n - t;
+    let col = |c: usize| &l[c * n + t..c * n + t + len];
+    [col(j), col(j + 1), col(j + 2), col(j + 3)]
+}
+
 /// Block-tridiagonal-arrow LDLᵀ with dense stage blocks.
 #[derive(Debug, Clone)]
 struct BlockLdl {
@@ -325,7 +333,6 @@ impl BlockLdl {
             let c0 = j * n;
             let c1 = c0 + n;
             let c2 = c1 + n;
-            let c3 = c2 + n;
             let r0 = r[j];
             let r1 = r[j + 1] - l[c0 + j + 1] * r0;
             let r2 = r[j + 2] - l[c0 + j + 2] * r0 - l[c1 + j + 2] * r1;
@@ -336,13 +343,7 @@ impl BlockLdl {
             if r0 != 0.0 || r1 != 0.0 || r2 != 0.0 || r3 != 0.0 {
                 let t = j + 4;
                 let len = n - t;
-                let (a0, a1, a2, a3) = (
-                    &l[c0 + t..c0 + n],
-                    &l[c1 + t..c1 + n],
-                    &l[c2 + t..c2 + n],
-                    &l[c3 + t..c3 + n],
-                );
-                let (a0, a1, a2, a3) = (&a0[..len], &a1[..len], &a2[..len], &a3[..len]);
+                let [a0, a1, a2, a3] = below4(l, n, j, t);
                 let rr = &mut r[t..n];
                 for i in 0..len {
                     rr[i] -= a0[i] * r0 + a1[i] * r1 + a2[i] * r2 + a3[i] * r3;
@@ -378,16 +379,9 @@ impl BlockLdl {
             let c0 = j * n;
             let c1 = c0 + n;
             let c2 = c1 + n;
-            let c3 = c2 + n;
             let t = j + 4;
             let len = n - t;
-            let (a0, a1, a2, a3) = (
-                &l[c0 + t..c0 + n],
-                &l[c1 + t..c1 + n],
-                &l[c2 + t..c2 + n],
-                &l[c3 + t..c3 + n],
-            );
-            let (a0, a1, a2, a3) = (&a0[..len], &a1[..len], &a2[..len], &a3[..len]);
+            let [a0, a1, a2, a3] = below4(l, n, j, t);
             let rr = &r[t..n];
             let rr = &rr[..len];
             let (mut s0, mut s1, mut s2, mut s3) = (0.0, 0.0, 0.0, 0.0);

@@ -131,10 +131,10 @@ pub struct Runtime {
     /// The artificial steady state x_a of the last good step (absolute), if any.
     safe_x: Vec<f64>,
     safe_x_valid: bool,
-    /// The LQR gain K (nu × nx, row-major) and the absolute input bounds.
-    gain: Vec<f64>,
-    u_abs_lo: Vec<f64>,
-    u_abs_hi: Vec<f64>,
+    /// Scratch of the safe stop: δx, δx_a (nx) and δu_a (nu).
+    safe_dx: Vec<f64>,
+    safe_dxa: Vec<f64>,
+    safe_dua: Vec<f64>,
     /// Safe-stop input buffer.
     safe_cmd: Vec<f64>,
     counters: Counters,
@@ -148,13 +148,6 @@ impl Runtime {
     pub fn new(s: &Scenario) -> Result<Runtime, DesignError> {
         let ctrl = Controller::from_scenario(s)?;
         let (nx, nu, ny) = s.plant.dims();
-        let d = ctrl.design();
-        let gain: Vec<f64> = (0..nu)
-            .flat_map(|i| (0..nx).map(move |j| (i, j)))
-            .map(|(i, j)| d.k[(i, j)])
-            .collect();
-        let u_abs_lo: Vec<f64> = (0..nu).map(|i| d.u_eq[i] + d.u_lo[i]).collect();
-        let u_abs_hi: Vec<f64> = (0..nu).map(|i| d.u_eq[i] + d.u_hi[i]).collect();
         Ok(Runtime {
             nx,
             ny,
@@ -172,9 +165,9 @@ impl Runtime {
             safe_u: s.plant.safe_input(),
             safe_x: vec![0.0; nx],
             safe_x_valid: false,
-            gain,
-            u_abs_lo,
-            u_abs_hi,
+            safe_dx: vec![0.0; nx],
+            safe_dxa: vec![0.0; nx],
+            safe_dua: vec![0.0; nu],
             safe_cmd: vec![0.0; nu],
             counters: Counters::default(),
             throttle: Throttle::default(),
@@ -194,15 +187,23 @@ impl Runtime {
         if !self.safe_x_valid || x.len() != self.nx || !x.iter().all(|v| v.is_finite()) {
             return;
         }
-        let nx = self.nx;
-        for (i, u) in self.safe_cmd.iter_mut().enumerate() {
-            let row = &self.gain[i * nx..(i + 1) * nx];
-            let du: f64 = row
-                .iter()
-                .zip(x.iter().zip(&self.safe_x))
-                .map(|(k, (xi, xa))| k * (xi - xa))
-                .sum();
-            *u = (*u + du).clamp(self.u_abs_lo[i], self.u_abs_hi[i]);
+        // The law works in deviations from (x_eq, u_eq): shift in, apply, shift out.
+        let d = self.ctrl.design();
+        for i in 0..self.nx {
+            self.safe_dx[i] = x[i] - d.x_eq[i];
+            self.safe_dxa[i] = self.safe_x[i] - d.x_eq[i];
+        }
+        for i in 0..self.safe_u.len() {
+            self.safe_dua[i] = self.safe_u[i] - d.u_eq[i];
+        }
+        d.terminal_law(
+            &self.safe_dx,
+            &self.safe_dxa,
+            &self.safe_dua,
+            &mut self.safe_cmd,
+        );
+        for (u, ue) in self.safe_cmd.iter_mut().zip(d.u_eq.iter()) {
+            *u += ue;
         }
     }
 
