@@ -1585,7 +1585,7 @@ impl StructuredQp {
 
     /// Residuals at the current iterate; returns (pres, dres, pobj, dobj) with norms.
     fn residuals(&mut self) -> Residuals {
-        let (n, me) = (self.n, self.me);
+        let me = self.me;
         let mut az = std::mem::take(&mut self.az);
         self.a_mul(&self.z, &mut az);
         let mut pz = std::mem::take(&mut self.pz);
@@ -1597,20 +1597,33 @@ impl StructuredQp {
         self.at_mul(&tm, &mut aty);
         let mut zpz = 0.0;
         let mut qz = 0.0;
-        for v in 0..n {
-            self.rd[v] = pz[v] + self.q[v] + aty[v];
-            zpz += self.z[v] * pz[v];
-            qz += self.q[v] * self.z[v];
+        for (((rd, p), (q, a)), z) in self
+            .rd
+            .iter_mut()
+            .zip(&pz)
+            .zip(self.q.iter().zip(&aty))
+            .zip(&self.z)
+        {
+            *rd = p + q + a;
+            zpz += z * p;
+            qz += q * z;
         }
         let mut by = 0.0;
-        for r in 0..me {
-            self.rp[r] = az[r] - self.b[r];
-            by += self.b[r] * self.y[r];
+        for ((rp, (a, b)), y) in self.rp[..me]
+            .iter_mut()
+            .zip(az[..me].iter().zip(&self.b[..me]))
+            .zip(&self.y)
+        {
+            *rp = a - b;
+            by += b * y;
         }
-        for i in 0..self.mi {
-            let r = me + i;
-            self.rp[r] = az[r] + self.s[i] - self.b[r];
-            by += self.b[r] * self.lam[i];
+        for ((rp, (a, b)), (s, l)) in self.rp[me..]
+            .iter_mut()
+            .zip(az[me..].iter().zip(&self.b[me..]))
+            .zip(self.s.iter().zip(&self.lam))
+        {
+            *rp = a + s - b;
+            by += b * l;
         }
         // Row-wise relative primal residual: a row with a large right-hand side (a
         // far bound, ~1e4 after scaling) must not loosen the test of the dynamics
@@ -1656,11 +1669,16 @@ impl StructuredQp {
         let me = self.me;
         let mut tm = std::mem::take(&mut self.tm);
         self.a_mul(&self.dz, &mut tm);
-        for i in 0..self.mi {
-            let adz = tm[me + i];
-            let ri = self.rp[me + i];
-            self.ds[i] = -ri - adz;
-            self.dl[i] = self.w[i] * (adz + ri) - self.rc[i] / self.s[i];
+        for ((((ds, dl), (adz, ri)), w), (rc, s)) in self
+            .ds
+            .iter_mut()
+            .zip(self.dl.iter_mut())
+            .zip(tm[me..].iter().zip(&self.rp[me..]))
+            .zip(&self.w)
+            .zip(self.rc.iter().zip(&self.s))
+        {
+            *ds = -ri - adz;
+            *dl = w * (adz + ri) - rc / s;
         }
         self.tm = tm;
     }
@@ -1670,16 +1688,20 @@ impl StructuredQp {
         let me = self.me;
         let mut tm = std::mem::take(&mut self.tm);
         tm[..me].fill(0.0);
-        for i in 0..self.mi {
-            tm[me + i] = self.w[i] * self.rp[me + i] - self.rc[i] / self.s[i];
+        for ((t, (w, rp)), (rc, s)) in tm[me..]
+            .iter_mut()
+            .zip(self.w.iter().zip(&self.rp[me..]))
+            .zip(self.rc.iter().zip(&self.s))
+        {
+            *t = w * rp - rc / s;
         }
         let mut tz = std::mem::take(&mut self.tz);
         self.at_mul(&tm, &mut tz);
-        for v in 0..self.n {
-            self.rhs_z[v] = -self.rd[v] - tz[v];
+        for ((h, rd), t) in self.rhs_z.iter_mut().zip(&self.rd).zip(&tz) {
+            *h = -rd - t;
         }
-        for r in 0..me {
-            self.rhs_y[r] = -self.rp[r];
+        for (h, rp) in self.rhs_y.iter_mut().zip(&self.rp[..me]) {
+            *h = -rp;
         }
         self.tm = tm;
         self.tz = tz;
@@ -1943,13 +1965,13 @@ impl QpSolver for StructuredQp {
                 break;
             }
             iters += 1;
-            for i in 0..mi {
-                self.w[i] = self.lam[i] / self.s[i];
+            for ((w, l), s) in self.w.iter_mut().zip(&self.lam).zip(&self.s) {
+                *w = l / s;
             }
             self.assemble_factor();
             // predictor
-            for i in 0..mi {
-                self.rc[i] = self.s[i] * self.lam[i];
+            for ((rc, s), l) in self.rc.iter_mut().zip(&self.s).zip(&self.lam) {
+                *rc = s * l;
             }
             self.build_rhs();
             self.kkt_solve();
@@ -1962,8 +1984,8 @@ impl QpSolver for StructuredQp {
             let a_aff = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
             let mu = self.mean_complementarity();
             let mut mu_aff = 0.0;
-            for i in 0..mi {
-                mu_aff += (self.s[i] + a_aff * self.ds[i]) * (self.lam[i] + a_aff * self.dl[i]);
+            for (((s, ds), l), dl) in self.s.iter().zip(&self.ds).zip(&self.lam).zip(&self.dl) {
+                mu_aff += (s + a_aff * ds) * (l + a_aff * dl);
             }
             if mi > 0 {
                 mu_aff /= mi as f64;
@@ -1976,8 +1998,14 @@ impl QpSolver for StructuredQp {
             self.dsa.copy_from_slice(&self.ds);
             self.dla.copy_from_slice(&self.dl);
             // corrector
-            for i in 0..mi {
-                self.rc[i] = self.s[i] * self.lam[i] + self.dsa[i] * self.dla[i] - sigma * mu;
+            let smu = sigma * mu;
+            for ((rc, (s, l)), (da, la)) in self
+                .rc
+                .iter_mut()
+                .zip(self.s.iter().zip(&self.lam))
+                .zip(self.dsa.iter().zip(&self.dla))
+            {
+                *rc = s * l + da * la - smu;
             }
             self.build_rhs();
             self.kkt_solve();
@@ -1988,15 +2016,17 @@ impl QpSolver for StructuredQp {
             // to far below the tolerance at no extra iteration.
             let tau = if self.refine { TAU_LATE } else { TAU };
             let alpha = (tau * amax).min(1.0);
-            for v in 0..self.n {
-                self.z[v] += alpha * self.dz[v];
+            for (z, dz) in self.z.iter_mut().zip(&self.dz) {
+                *z += alpha * dz;
             }
-            for r in 0..self.me {
-                self.y[r] += alpha * self.dy[r];
+            for (y, dy) in self.y.iter_mut().zip(&self.dy) {
+                *y += alpha * dy;
             }
-            for i in 0..mi {
-                self.s[i] = (self.s[i] + alpha * self.ds[i]).max(1e-300);
-                self.lam[i] = (self.lam[i] + alpha * self.dl[i]).max(1e-300);
+            for (s, ds) in self.s.iter_mut().zip(&self.ds) {
+                *s = (*s + alpha * ds).max(1e-300);
+            }
+            for (l, dl) in self.lam.iter_mut().zip(&self.dl) {
+                *l = (*l + alpha * dl).max(1e-300);
             }
             // Crawling (CRAWL_STEPS steps in a row shorter than CRAWL_ALPHA, seen when
             // an L1 bound row and its slack's sign row are both nearly active): re-centre
