@@ -60,6 +60,13 @@
 //! keep-in:   w_i ≥ ĝ_i(y), w_i ≥ 0,  s ≥ Σ c_i w_i − (n−1) Π ā_i,  s ≥ 0
 //! ```
 //!
+//! For ε = 2 (and μ > 0) the rows s ≥ 0 are not built: min μs² s.t. s ≥ ĝ already
+//! gives s = max(0, ĝ), so they are redundant (tested against the QP with them
+//! restored, `dropped_sign_rows_are_redundant`), and without them an interior-point
+//! method has no complementary pair (s ≥ ĝ, s ≥ 0) to resolve wherever ĝ ≈ 0. On the
+//! replayed UAV flight this took the step p99 from 6.9 to 4.4 ms. The w_i ≥ 0 rows
+//! of a keep-in region stay (w_i has no cost).
+//!
 //! The step from the current plan to the QP's plan is globalised by a
 //! backtracking line search on the **true** V_N (the model is linear, the hard
 //! constraints convex, so every convex combination is feasible); a step is

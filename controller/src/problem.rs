@@ -379,12 +379,19 @@ impl Problem {
             });
         }
         let rep = 1.0 / (d.max(1) as f64).sqrt();
-        // A keep-out-style row: coef·y(z) − slack ≤ 0 with representative values.
+        // Whether a penalty slack σ needs its sign row σ ≥ 0. With ε = 2 and μ > 0 it
+        // does not: min μσ² s.t. σ ≥ ĝ already gives σ = max(0, ĝ), so the row is
+        // redundant, and dropping it removes the complementary pair (σ ≥ ĝ, σ ≥ 0)
+        // that an interior-point method must resolve wherever ĝ ≈ 0.
+        let needs_sign = |mu: f64| !(eps2 && mu > 0.0);
+        // A keep-out-style row: coef·y(z) − slack ≤ 0 with representative values,
+        // and, if `sign`, the row −slack ≤ 0.
         let mk_row = |at: &mut Triplets,
                       b: &mut Vec<f64>,
                       row: &mut usize,
                       pr: &PointRows,
-                      svar: usize|
+                      svar: usize,
+                      sign: bool|
          -> RowH {
             let r = *row;
             let h_y = pr
@@ -399,10 +406,11 @@ impl Problem {
             let h_s = at.push(r, svar, -1.0);
             b.push(0.0);
             *row += 1;
-            // slack ≥ 0
-            at.push(*row, svar, -1.0);
-            b.push(0.0);
-            *row += 1;
+            if sign {
+                at.push(*row, svar, -1.0);
+                b.push(0.0);
+                *row += 1;
+            }
             RowH { row: r, h_y, h_s }
         };
         let add_avoid = |p: usize,
@@ -416,20 +424,24 @@ impl Problem {
             for s in &slots {
                 match s {
                     Slot::Static(i) if matches!(statics[*i], StaticRegion::In(..)) => {
-                        let ne = match &statics[*i] {
-                            StaticRegion::In(k, _) => k.es.len(),
-                            StaticRegion::Out(..) => 0,
+                        let (ne, mu) = match &statics[*i] {
+                            StaticRegion::In(k, mu) => (k.es.len(), *mu),
+                            StaticRegion::Out(..) => (0, 0.0),
                         };
-                        let w: Vec<RowH> =
-                            (0..ne).map(|e| mk_row(at, b, row, &pr, off + e)).collect();
+                        // the w_e carry no cost: their sign rows stay
+                        let w: Vec<RowH> = (0..ne)
+                            .map(|e| mk_row(at, b, row, &pr, off + e, true))
+                            .collect();
                         let sig_row = *row;
                         let h_w = (0..ne).map(|e| at.push(sig_row, off + e, 1.0)).collect();
                         let h_sig = at.push(sig_row, off + ne, -1.0);
                         b.push(0.0);
                         *row += 1;
-                        at.push(*row, off + ne, -1.0);
-                        b.push(0.0);
-                        *row += 1;
+                        if needs_sign(mu) {
+                            at.push(*row, off + ne, -1.0);
+                            b.push(0.0);
+                            *row += 1;
+                        }
                         rows.push(SlotRows::In {
                             w,
                             sig_row,
@@ -439,7 +451,15 @@ impl Problem {
                         off += ne + 1;
                     }
                     _ => {
-                        rows.push(SlotRows::Out(mk_row(at, b, row, &pr, off)));
+                        let mu = match s {
+                            Slot::Static(i) => match &statics[*i] {
+                                StaticRegion::Out(_, mu) => *mu,
+                                StaticRegion::In(_, mu) => *mu,
+                            },
+                            Slot::Sensed(_) => av.sensed_mu,
+                        };
+                        let sign = needs_sign(mu);
+                        rows.push(SlotRows::Out(mk_row(at, b, row, &pr, off, sign)));
                         off += 1;
                     }
                 }

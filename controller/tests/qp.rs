@@ -1,4 +1,5 @@
-//! The QP against an independent dense (condensed) formulation, update-equals-rebuild,
+//! The QP against an independent dense (condensed) formulation, the QP with the
+//! dropped penalty sign rows restored, update-equals-rebuild,
 //! fixed sparsity, Theorem 1 of the paper, the deadline and the safe stop.
 
 mod util;
@@ -347,4 +348,137 @@ fn non_finite_state_gives_safe_stop_with_steady_input() {
     assert_eq!(out.status, Status::SafeStop);
     let out = ctl.step(&s.plant.x0[..3], &[], &target, Duration::from_secs(1));
     assert_eq!(out.status, Status::SafeStop);
+}
+
+/// The QP with every quadratically priced penalty slack given back its sign row
+/// σ ≥ 0 (the row the formulation drops for ε = 2, because min μσ² s.t. σ ≥ ĝ
+/// already gives σ = max(0, ĝ)).
+fn with_sign_rows(qp: &controller::qp::QpData) -> controller::qp::QpData {
+    use clarabel::algebra::CscMatrix;
+    let lay = &qp.layout;
+    let mut priced = vec![false; lay.nvar];
+    for j in 0..lay.nvar {
+        for t in qp.p.colptr[j]..qp.p.colptr[j + 1] {
+            if qp.p.rowval[t] == j && qp.p.nzval[t] > 0.0 {
+                priced[j] = true;
+            }
+        }
+    }
+    let mut slack = vec![false; lay.nvar];
+    for k in 0..=lay.horizon + 1 {
+        let r = lay.av(k)..lay.av(k) + lay.n_av;
+        slack[r.clone()].copy_from_slice(&priced[r]);
+    }
+    let m0 = qp.b.len();
+    let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
+    let mut extra = 0;
+    for j in 0..lay.nvar {
+        for t in qp.a.colptr[j]..qp.a.colptr[j + 1] {
+            rowval.push(qp.a.rowval[t]);
+            nzval.push(qp.a.nzval[t]);
+        }
+        if slack[j] {
+            rowval.push(m0 + extra);
+            nzval.push(-1.0);
+            extra += 1;
+        }
+        colptr.push(rowval.len());
+    }
+    let mut out = qp.clone();
+    out.a = CscMatrix::new(m0 + extra, lay.nvar, colptr, rowval, nzval);
+    out.b.extend(std::iter::repeat_n(0.0, extra));
+    out
+}
+
+/// Solves with Clarabel at 1e-10; returns (objective, solution).
+fn clarabel_solve(qp: &controller::qp::QpData) -> (f64, Vec<f64>) {
+    let opt = ClarabelOptions {
+        tol: 1e-10,
+        max_iter: 200,
+    };
+    let mut s = ClarabelQp::new(qp, opt).expect("clarabel");
+    let out = s.solve(None);
+    assert!(out.status.converged(), "{:?}", out.status);
+    let z = s.solution().to_vec();
+    let mut obj = 0.0;
+    for j in 0..qp.layout.nvar {
+        obj += qp.q[j] * z[j];
+        for t in qp.p.colptr[j]..qp.p.colptr[j + 1] {
+            let i = qp.p.rowval[t];
+            let v = qp.p.nzval[t] * z[i] * z[j];
+            obj += if i == j { 0.5 * v } else { v };
+        }
+    }
+    (obj, z)
+}
+
+/// Dropping the sign rows of the quadratic penalty slacks changes nothing: on QPs of
+/// closed loops with active penalties (UAV with spheres ahead, the ball-on-plate's
+/// keep-in ellipses), the QP with the rows added back has the same optimum and the
+/// same (x, u, θ), and the slacks of the reduced QP come out non-negative.
+#[test]
+fn dropped_sign_rows_are_redundant() {
+    let mut cases = vec![("ball_plate_t1.toml", 0usize, 30usize)];
+    if uav_or_skip().is_some() {
+        cases.push(("uav_cluttered.toml", 8, 40));
+    }
+    let (mut checked, mut active) = (0, 0);
+    for (name, spheres, steps) in cases {
+        let s = util::load(name);
+        let mut ctl = Controller::from_scenario(&s).expect("controller");
+        let d = ctl.design().clone();
+        let target = s.controller.target.clone();
+        let mut x = s.plant.x0.clone();
+        for k in 0..steps {
+            let obs = if spheres > 0 {
+                controller::penalty::spheres_ahead(spheres, &x, &target)
+            } else {
+                Vec::new()
+            };
+            let u = ctl
+                .step(&x, &obs, &target, Duration::from_secs(5))
+                .u
+                .clone();
+            if k % 5 == 4 {
+                let qp = ctl.problem().qp.clone();
+                let full = with_sign_rows(&qp);
+                assert!(full.b.len() > qp.b.len(), "{name}: no priced slack");
+                let (o1, z1) = clarabel_solve(&qp);
+                let (o2, z2) = clarabel_solve(&full);
+                let scale = 1.0 + o1.abs().max(o2.abs()) + qp.obj_offset.abs();
+                assert!(
+                    (o1 - o2).abs() <= 1e-7 * scale,
+                    "{name} step {k}: objective {o1} vs {o2}"
+                );
+                let lay = &qp.layout;
+                let mut max_slack: f64 = 0.0;
+                for j in 0..lay.theta_off + lay.ntheta {
+                    let in_av =
+                        (0..=lay.horizon + 1).any(|p| j >= lay.av(p) && j < lay.av(p) + lay.n_av);
+                    if in_av {
+                        max_slack = max_slack.max(z1[j]);
+                        assert!(z1[j] >= -1e-7, "{name} step {k}: slack {j} = {}", z1[j]);
+                    } else {
+                        // Loose: the UAV's cost is ~1e6 with input weights of 0.1, so a
+                        // 1e-10 relative optimum fixes z only to ~1e-4. Equality of the
+                        // optima plus feasibility of z1 for the full QP (its slacks are
+                        // ≥ 0) is the exact argument; this catches gross differences.
+                        assert!(
+                            (z1[j] - z2[j]).abs() <= 1e-3 * (1.0 + z2[j].abs()),
+                            "{name} step {k}: z[{j}] {} vs {}",
+                            z1[j],
+                            z2[j]
+                        );
+                    }
+                }
+                checked += 1;
+                active += usize::from(max_slack > 1e-6);
+            }
+            x = d.predict(&x, &u);
+        }
+    }
+    assert!(
+        checked >= 6 && active >= 1,
+        "{checked} QPs, {active} with a penalty"
+    );
 }
