@@ -16,7 +16,8 @@
 //! step, SQP and interior-point iterations, and how many steps used 1, 2 or 3 QPs.
 //! `TRACE_AT=SEQ` prints the solver's trace (every interior-point iteration) for
 //! the step with that sequence number; `REPLAY_STEPS=K` stops after K steps;
-//! `REPLAY_REPEAT=R` runs the sequence R times (for profilers).
+//! `REPLAY_REPEAT=R` runs the sequence R times (for profilers); `REPLAY_WORST=K`
+//! lists the K slowest steps.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -116,6 +117,7 @@ fn main() -> anyhow::Result<()> {
     let none = Vec::new();
     let mut t = Vec::with_capacity(xs.len());
     let (mut sqp, mut ipm) = (0u64, 0u64);
+    let mut steps = Vec::with_capacity(xs.len());
     let mut by_qps = [0usize; 4];
     let repeat = std::env::var("REPLAY_REPEAT")
         .ok()
@@ -134,7 +136,9 @@ fn main() -> anyhow::Result<()> {
         }
         let t0 = Instant::now();
         let out = ctl.step(x, o, &target, Duration::from_secs(1));
-        t.push(t0.elapsed().as_secs_f64() * 1e3);
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        t.push(ms);
+        steps.push((ms, *seq, out.sqp_iters, out.qp_iters, out.status));
         sqp += u64::from(out.sqp_iters);
         ipm += u64::from(out.qp_iters);
         by_qps[(out.sqp_iters as usize).min(3)] += 1;
@@ -161,5 +165,14 @@ fn main() -> anyhow::Result<()> {
         ipm as f64 / n as f64,
         1e3 * total / ipm.max(1) as f64
     );
+    if let Some(k) = std::env::var("REPLAY_WORST")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        steps.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for (ms, seq, sqp, ipm, status) in steps.iter().take(k) {
+            println!("  seq {seq}: {ms:.3} ms, {sqp} QPs, {ipm} IPM iterations, {status:?}");
+        }
+    }
     Ok(())
 }

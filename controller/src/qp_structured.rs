@@ -769,6 +769,11 @@ pub struct StructuredQp {
     lam: Vec<f64>,
     s: Vec<f64>,
     best_z: Vec<f64>,
+    /// The rest of the best iterate (y, λ, s): a solve that ends unconverged
+    /// leaves it, not its last iterate, as the next warm start.
+    best_y: Vec<f64>,
+    best_l: Vec<f64>,
+    best_s: Vec<f64>,
     /// The returned solution, unscaled.
     sol: Vec<f64>,
     /// The end point of the last solve, unscaled (warm start).
@@ -1290,6 +1295,9 @@ impl StructuredQp {
             lam: vec![0.0; mi],
             s: vec![0.0; mi],
             best_z: vec![0.0; n],
+            best_y: vec![0.0; me],
+            best_l: vec![0.0; mi],
+            best_s: vec![0.0; mi],
             sol: vec![0.0; n],
             wz: vec![0.0; n],
             wy: vec![0.0; me],
@@ -1935,6 +1943,9 @@ impl QpSolver for StructuredQp {
                 best = merit;
                 since_best = 0;
                 self.best_z.copy_from_slice(&self.z);
+                self.best_y.copy_from_slice(&self.y);
+                self.best_l.copy_from_slice(&self.lam);
+                self.best_s.copy_from_slice(&self.s);
             } else {
                 since_best += 1;
             }
@@ -2050,6 +2061,14 @@ impl QpSolver for StructuredQp {
         }
         if status == QpStatus::Solved {
             self.best_z.copy_from_slice(&self.z);
+        } else if best.is_finite() {
+            // Unconverged: the last iterate may be the one a breakdown produced (a
+            // replayed UAV step: merit 1e-7, then one step to 1e-3); warm-starting
+            // the next QP from it cost 23 iterations instead of 3.
+            self.z.copy_from_slice(&self.best_z);
+            self.y.copy_from_slice(&self.best_y);
+            self.lam.copy_from_slice(&self.best_l);
+            self.s.copy_from_slice(&self.best_s);
         }
         self.has_point = status.has_iterate() && self.z.iter().all(|v| v.is_finite());
         for j in 0..self.n {
