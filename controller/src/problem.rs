@@ -994,7 +994,11 @@ impl Problem {
                             self.write_out(p, si, None, gv, &grad, &y, &yeq);
                         }
                         None => {
-                            // inactive slot: 0·y − σ ≤ 0
+                            // Vacant slot: 0·y − σ ≤ β. With the sign row σ ≥ 0 (ε = 1)
+                            // β = 0. Without it (ε = 2, σ priced μσ²) β = 1: σ = 0 still,
+                            // but the row is slack at the optimum instead of active with
+                            // a zero multiplier, a degenerate pair that slows the
+                            // interior point's last iterations.
                             let SlotRows::Out(rh) = &self.points[p].slots[si] else {
                                 continue;
                             };
@@ -1002,7 +1006,11 @@ impl Problem {
                                 self.qp.a.nzval[self.a_pos[h]] = 0.0;
                             }
                             self.qp.a.nzval[self.a_pos[rh.h_s]] = -1.0;
-                            self.qp.b[rh.row] = 0.0;
+                            self.qp.b[rh.row] = if self.eps2 && self.sensed_mu > 0.0 {
+                                1.0
+                            } else {
+                                0.0
+                            };
                         }
                     },
                 }
