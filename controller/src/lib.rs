@@ -64,7 +64,7 @@
 //! gives s = max(0, ĝ), so they are redundant (tested against the QP with them
 //! restored, `dropped_sign_rows_are_redundant`), and without them an interior-point
 //! method has no complementary pair (s ≥ ĝ, s ≥ 0) to resolve wherever ĝ ≈ 0. On the
-//! replayed UAV flight this took the step p99 from 6.9 to 4.4 ms. The w_i ≥ 0 rows
+//! replayed UAV flight this took the step p99 from 6.55 to 4.4 ms. The w_i ≥ 0 rows
 //! of a keep-in region stay (w_i has no cost).
 //!
 //! The step from the current plan to the QP's plan is globalised by a
@@ -87,7 +87,7 @@
 //!   θ = M_x⁺ δx scaled into λZ_s, inputs from the terminal law.
 //! * **Fixed sparsity.** Rows for `max_sensed` obstacles (and every static
 //!   region) at every output point are allocated once; unused rows read
-//!   0·y − s ≤ 0. Per step only q (target), A's values (linearisations) and b
+//!   0·y − s ≤ 1 (0·y − s ≤ 0 for ε = 1, where s ≥ 0 has its own row). Per step only q (target), A's values (linearisations) and b
 //!   (x̂, linearisations) change; P is constant. Both backends are set up once
 //!   and then receive only new values (tested against a rebuild).
 //! * **QP warm start.** The default backend ([`qp_structured`]) starts each QP
@@ -97,8 +97,9 @@
 //!   (avoidance) slacks of rows the new data violates raised until they hold, the
 //!   slacks recomputed, and only the smaller of each (s_i, λ_i) lifted so that
 //!   s_i λ_i ≥ μ_w = max(10× the last mean complementarity, 2e-4× the new primal
-//!   residual, 1e-8): a whole UAV flight takes 3.5 interior-point iterations per
-//!   step. Clarabel 0.11 has no warm start.
+//!   residual, 1e-8): a whole UAV flight takes 3.3 interior-point iterations per
+//!   step. A QP that ends unconverged hands on its best iterate, not its last.
+//!   Clarabel 0.11 has no warm start.
 //! * **QP accuracy.** `qp_tol` (default 1e-8) bounds each row's primal residual
 //!   relative to that row and the duality gap relative to the whole cost: the
 //!   exact L1 penalties turn a residual r into up to ρ·r of V_N.
