@@ -87,8 +87,9 @@
 //!   θ = M_x⁺ δx scaled into λZ_s, inputs from the terminal law.
 //! * **Fixed sparsity.** Rows for `max_sensed` obstacles (and every static
 //!   region) at every output point are allocated once; unused rows read
-//!   0·y − s ≤ 1 (0·y − s ≤ 0 for ε = 1, where s ≥ 0 has its own row). Per step only q (target), A's values (linearisations) and b
-//!   (x̂, linearisations) change; P is constant. Both backends are set up once
+//!   0·y − s ≤ 1 (0·y − s ≤ 0 for ε = 1, where s ≥ 0 has its own row). Per
+//!   step only q (target), A's values (linearisations) and b (x̂,
+//!   linearisations) change; P is constant. Both backends are set up once
 //!   and then receive only new values (tested against a rebuild).
 //! * **QP warm start.** The default backend ([`qp_structured`]) starts each QP
 //!   from the last interior-point solution — of the previous SQP iteration or of
@@ -97,7 +98,8 @@
 //!   (avoidance) slacks of rows the new data violates raised until they hold, the
 //!   slacks recomputed, and only the smaller of each (s_i, λ_i) lifted so that
 //!   s_i λ_i ≥ μ_w = max(10× the last mean complementarity, 2e-4× the new primal
-//!   residual, 1e-8): a whole UAV flight takes 3.3 interior-point iterations per
+//!   residual, 2e-3× the new dual residual, 1e-8): a whole UAV flight takes 3.3
+//!   interior-point iterations per
 //!   step. A QP that ends unconverged hands on its best iterate, not its last.
 //!   Clarabel 0.11 has no warm start.
 //! * **QP accuracy.** `qp_tol` (default 1e-8) bounds each row's primal residual

@@ -127,6 +127,11 @@ const WARM_MU_FACTOR: f64 = 10.0;
 /// old point (measured: UAV take-off 10.6 → 7.5 iterations per step, whole
 /// 200-step UAV loop 4.7 → 3.7, ball-on-plate t1/t2 9.6/12.3 → 8.0/9.6).
 const WARM_MU_RESIDUAL: f64 = 2e-4;
+/// Warm start: complementarity floor per unit of the new dual residual at the old
+/// point, relative like the dual test (measured, 1e-3…2e-2: UAV 200-step loop 5.19
+/// → 5.13 IPM iterations per step, ball-on-plate t1 / t2 8.68 / 11.90 → 8.32 / 11.74,
+/// the replayed flight 3.28 → 3.26; 2e-2 helps the ball-on-plate more, the UAV less).
+const WARM_MU_DUAL: f64 = 2e-3;
 /// Warm start: absolute complementarity floor.
 const WARM_MU_MIN: f64 = 1e-8;
 /// Ruiz equilibration passes.
@@ -1718,7 +1723,8 @@ impl StructuredQp {
     /// Warm start: the last (z, y) with the slacks recomputed for the new data,
     /// s = max(b_I − A_I z, ·) and λ pushed away from the boundary so that every
     /// s_i λ_i ≥ μ_w, with μ_w = max(10·mean(s∘λ) of the last point, 2e-4 · the new
-    /// primal residual at z, 1e-8): re-centring keeps the first Newton steps long.
+    /// primal residual at z, 2e-3 · the new dual residual, 1e-8): re-centring keeps the
+    /// first Newton steps long.
     /// Elastic slacks of violated rows are raised first.
     ///
     /// Measured against shifted starts (UAV, 200 closed-loop steps, 8 obstacles,
@@ -1777,9 +1783,13 @@ impl StructuredQp {
             let r = me + i;
             pw = pw.max((az[r] - self.b[r]).max(0.0) / (1.0 + self.b[r].abs()));
         }
+        // ... and so does its dual residual (a re-linearised penalty changes Aᵀλ even
+        // where the primal point still fits).
+        let dw = self.dual_residual_rel();
         let mu_w = (WARM_MU_FACTOR * mu / self.mi.max(1) as f64)
             .max(WARM_MU_MIN)
-            .max(WARM_MU_RESIDUAL * pw);
+            .max(WARM_MU_RESIDUAL * pw)
+            .max(WARM_MU_DUAL * dw);
         let floor = mu_w.sqrt();
         for i in 0..self.mi {
             let s0 = self.b[me + i] - az[me + i];
@@ -1800,6 +1810,28 @@ impl StructuredQp {
             }
         }
         self.az = az;
+    }
+
+    /// ‖P z + q + Aᵀ(y, λ)‖∞ relative to 1 + the largest of ‖q‖∞, ‖P z‖∞, ‖Aᵀ(y, λ)‖∞
+    /// (the dual test's measure) at the current point.
+    fn dual_residual_rel(&mut self) -> f64 {
+        let me = self.me;
+        let mut tm = std::mem::take(&mut self.tm);
+        tm[..me].copy_from_slice(&self.y);
+        tm[me..].copy_from_slice(&self.lam);
+        let mut aty = std::mem::take(&mut self.aty);
+        self.at_mul(&tm, &mut aty);
+        let mut pz = std::mem::take(&mut self.pz);
+        self.p_mul(&self.z, &mut pz);
+        let mut rd: f64 = 0.0;
+        for ((p, q), a) in pz.iter().zip(&self.q).zip(&aty) {
+            rd = rd.max((p + q + a).abs());
+        }
+        let sc = 1.0 + inf_norm(&self.q).max(inf_norm(&pz)).max(inf_norm(&aty));
+        self.tm = tm;
+        self.aty = aty;
+        self.pz = pz;
+        rd / sc
     }
 
     fn initial_point(&mut self) {
