@@ -815,6 +815,13 @@ pub struct StructuredQp {
     warm_next: bool,
     /// Whether (z, y, λ, s) hold the end point of a previous solve.
     has_point: bool,
+    /// A_I alone (CSC, rows 0..mi), for the products that need only the
+    /// inequality rows; `ai_nz` maps its entries to A's, `ai_val` holds the scaled
+    /// values (refreshed with A's).
+    ai_colptr: Vec<usize>,
+    ai_rowval: Vec<u32>,
+    ai_nz: Vec<u32>,
+    ai_val: Vec<f64>,
     /// Elastic slack of each inequality row (nonzero index into A, `u32::MAX` if none).
     elastic: Vec<u32>,
     /// Column of each nonzero of A.
@@ -1260,6 +1267,19 @@ impl StructuredQp {
             lsp,
             lsch,
         };
+        let mut ai_colptr = vec![0usize];
+        let (mut ai_rowval, mut ai_nz) = (Vec::new(), Vec::new());
+        for j in 0..n {
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                let r = data.a.rowval[t];
+                if r >= me {
+                    ai_rowval.push((r - me) as u32);
+                    ai_nz.push(t as u32);
+                }
+            }
+            ai_colptr.push(ai_rowval.len());
+        }
+        let ai_val = vec![0.0; ai_nz.len()];
         let mut qp = StructuredQp {
             opt,
             n,
@@ -1332,6 +1352,10 @@ impl StructuredQp {
             refine: true,
             warm_next: false,
             has_point: false,
+            ai_colptr,
+            ai_rowval,
+            ai_nz,
+            ai_val,
             elastic,
             a_col,
         };
@@ -1458,6 +1482,9 @@ impl StructuredQp {
             self.base[d as usize] += self.a_nzval[t as usize];
         }
         self.pairs.refresh(&self.a_nzval);
+        for (v, &t) in self.ai_val.iter_mut().zip(&self.ai_nz) {
+            *v = self.a_nzval[t as usize];
+        }
     }
 
     /// out = P z (P symmetric, upper triangle stored).
@@ -1491,6 +1518,32 @@ impl StructuredQp {
             for t in self.a_colptr[j]..self.a_colptr[j + 1] {
                 out[self.a_rowval[t]] += self.a_nzval[t] * zj;
             }
+        }
+    }
+
+    /// out = A_I z (the inequality rows only, `out` mi long).
+    fn ai_mul(&self, z: &[f64], out: &mut [f64]) {
+        out.fill(0.0);
+        for (j, &zj) in z.iter().enumerate().take(self.n) {
+            if zj == 0.0 {
+                continue;
+            }
+            let (lo, hi) = (self.ai_colptr[j], self.ai_colptr[j + 1]);
+            for (&r, &v) in self.ai_rowval[lo..hi].iter().zip(&self.ai_val[lo..hi]) {
+                out[r as usize] += v * zj;
+            }
+        }
+    }
+
+    /// out = A_Iᵀ v (v over the inequality rows).
+    fn ait_mul(&self, v: &[f64], out: &mut [f64]) {
+        for (j, o) in out.iter_mut().enumerate().take(self.n) {
+            let (lo, hi) = (self.ai_colptr[j], self.ai_colptr[j + 1]);
+            let mut s = 0.0;
+            for (&r, &a) in self.ai_rowval[lo..hi].iter().zip(&self.ai_val[lo..hi]) {
+                s += a * v[r as usize];
+            }
+            *o = s;
         }
     }
 
@@ -1681,7 +1734,7 @@ impl StructuredQp {
     fn recover(&mut self) {
         let me = self.me;
         let mut tm = std::mem::take(&mut self.tm);
-        self.a_mul(&self.dz, &mut tm);
+        self.ai_mul(&self.dz, &mut tm[me..]);
         for ((((ds, dl), (adz, ri)), w), (rc, s)) in self
             .ds
             .iter_mut()
@@ -1700,7 +1753,6 @@ impl StructuredQp {
     fn build_rhs(&mut self) {
         let me = self.me;
         let mut tm = std::mem::take(&mut self.tm);
-        tm[..me].fill(0.0);
         for ((t, (w, rp)), (rc, s)) in tm[me..]
             .iter_mut()
             .zip(self.w.iter().zip(&self.rp[me..]))
@@ -1709,7 +1761,7 @@ impl StructuredQp {
             *t = w * rp - rc / s;
         }
         let mut tz = std::mem::take(&mut self.tz);
-        self.at_mul(&tm, &mut tz);
+        self.ait_mul(&tm[me..], &mut tz);
         for ((h, rd), t) in self.rhs_z.iter_mut().zip(&self.rd).zip(&tz) {
             *h = -rd - t;
         }
