@@ -2543,6 +2543,107 @@ mod tests {
         }
     }
 
+    /// The dense kernels (four-column passes, remainders, zero-skipping) against
+    /// nalgebra: for quasi-definite blocks of every size 1..=40 (a positive part,
+    /// then a negative one, some leading columns sparse, as the stage blocks are),
+    /// L D Lᵀ reproduces the matrix, L⁻¹ then D⁻¹ then L⁻ᵀ solves it, and
+    /// `fwd_from` with a zero head equals `fwd` (up to rounding).
+    #[test]
+    fn dense_kernels_match_nalgebra() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for n in 1..=40usize {
+            let np = n.div_ceil(2) + n % 3;
+            let np = np.min(n);
+            // M = [H  Cᵀ; C  −(δ + C H⁻¹ Cᵀ)-ish] built as [H Cᵀ; C −G] with H, G SPD
+            let mut h = nalgebra::DMatrix::<f64>::zeros(n, n);
+            let b = nalgebra::DMatrix::<f64>::from_fn(n, n, |_, _| rng.gen_range(-1.0..1.0));
+            let spd = &b * b.transpose() + nalgebra::DMatrix::identity(n, n) * 0.5;
+            for i in 0..n {
+                for j in 0..n {
+                    let (pi, pj) = (i < np, j < np);
+                    h[(i, j)] = match (pi, pj) {
+                        (true, true) => spd[(i, j)],
+                        (false, false) => -spd[(i, j)],
+                        _ => rng.gen_range(-1.0..1.0),
+                    };
+                }
+            }
+            for i in 0..n {
+                for j in 0..i {
+                    h[(j, i)] = h[(i, j)];
+                }
+            }
+            // the first two primal columns sparse (slack-like): diagonal plus one entry
+            for c in 0..np.min(2) {
+                for r in c + 1..n {
+                    if r != n - 1 {
+                        h[(r, c)] = 0.0;
+                        h[(c, r)] = 0.0;
+                    }
+                }
+            }
+            let mut m = vec![0.0; n * n];
+            for j in 0..n {
+                for i in 0..n {
+                    m[j * n + i] = h[(i, j)];
+                }
+            }
+            let signs: Vec<i8> = (0..n).map(|i| if i < np { 1 } else { -1 }).collect();
+            let (mut d, mut n_dyn) = (vec![0.0; n], 0usize);
+            BlockLdl::factor_dense(&mut m, n, &mut d, &signs, &mut n_dyn);
+            assert_eq!(n_dyn, 0, "n = {n}: a regularised pivot");
+            let mut l = nalgebra::DMatrix::<f64>::identity(n, n);
+            for j in 0..n {
+                for i in j + 1..n {
+                    l[(i, j)] = m[j * n + i];
+                }
+            }
+            let rec = &l
+                * nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&d))
+                * l.transpose();
+            let err = (&rec - &h).abs().max();
+            assert!(
+                err <= 1e-9 * (1.0 + h.abs().max()),
+                "n = {n}: ‖LDLᵀ − M‖ = {err}"
+            );
+            let rhs: Vec<f64> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let mut x = rhs.clone();
+            BlockLdl::fwd(&m, n, &mut x);
+            for (v, di) in x.iter_mut().zip(&d) {
+                *v /= di;
+            }
+            BlockLdl::bwd(&m, n, &mut x);
+            let want = h
+                .clone()
+                .lu()
+                .solve(&nalgebra::DVector::from_column_slice(&rhs))
+                .unwrap();
+            let e = x
+                .iter()
+                .zip(want.iter())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                e <= 1e-8 * (1.0 + want.abs().max()),
+                "n = {n}: solve error {e}"
+            );
+            for st in 0..n {
+                let mut r1: Vec<f64> = (0..n).map(|i| if i < st { 0.0 } else { rhs[i] }).collect();
+                let mut r2 = r1.clone();
+                BlockLdl::fwd(&m, n, &mut r1);
+                BlockLdl::fwd_from(&m, n, &mut r2, st);
+                // the passes group other columns: equal up to rounding
+                for (a, b) in r1.iter().zip(&r2) {
+                    assert!(
+                        (a - b).abs() <= 1e-12 * (1.0 + a.abs()),
+                        "n = {n}, st = {st}"
+                    );
+                }
+            }
+        }
+    }
+
     fn rng_margin(i: usize) -> f64 {
         [0.0, 0.02, 0.5, 1e-3, 2.0][i % 5]
     }
