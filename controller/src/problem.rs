@@ -77,6 +77,27 @@ enum Slot {
     Sensed(usize),
 }
 
+impl Slot {
+    /// The penalty weight μ of the slot.
+    fn weight(&self, statics: &[StaticRegion], sensed_mu: f64) -> f64 {
+        match self {
+            Slot::Static(i) => match &statics[*i] {
+                StaticRegion::Out(_, mu) | StaticRegion::In(_, mu) => *mu,
+            },
+            Slot::Sensed(_) => sensed_mu,
+        }
+    }
+}
+
+/// Whether a penalty slack σ of weight μ gets the row σ ≥ 0. With ε = 2 and μ > 0 it
+/// does not: min μσ² s.t. σ ≥ ĝ already gives σ = max(0, ĝ), so the row is redundant,
+/// and dropping it removes the complementary pair (σ ≥ ĝ, σ ≥ 0) that an
+/// interior-point method must resolve wherever ĝ ≈ 0. With ε = 1 (cost μσ) it is
+/// needed.
+fn has_sign_row(eps2: bool, mu: f64) -> bool {
+    !(eps2 && mu > 0.0)
+}
+
 #[derive(Debug, Clone)]
 struct RowH {
     row: usize,
@@ -274,12 +295,13 @@ impl Problem {
         for p in 0..n + 2 {
             let mut off = lay.av(p);
             for s in &slots {
-                let (mu, width, sig) = match s {
+                let mu = s.weight(&statics, av.sensed_mu);
+                let (width, sig) = match s {
                     Slot::Static(i) => match &statics[*i] {
-                        StaticRegion::Out(_, mu) => (*mu, 1, 0),
-                        StaticRegion::In(k, mu) => (*mu, k.es.len() + 1, k.es.len()),
+                        StaticRegion::Out(..) => (1, 0),
+                        StaticRegion::In(k, _) => (k.es.len() + 1, k.es.len()),
                     },
-                    Slot::Sensed(_) => (av.sensed_mu, 1, 0),
+                    Slot::Sensed(_) => (1, 0),
                 };
                 if eps2 {
                     if mu > 0.0 {
@@ -379,11 +401,6 @@ impl Problem {
             });
         }
         let rep = 1.0 / (d.max(1) as f64).sqrt();
-        // Whether a penalty slack σ needs its sign row σ ≥ 0. With ε = 2 and μ > 0 it
-        // does not: min μσ² s.t. σ ≥ ĝ already gives σ = max(0, ĝ), so the row is
-        // redundant, and dropping it removes the complementary pair (σ ≥ ĝ, σ ≥ 0)
-        // that an interior-point method must resolve wherever ĝ ≈ 0.
-        let needs_sign = |mu: f64| !(eps2 && mu > 0.0);
         // A keep-out-style row: coef·y(z) − slack ≤ 0 with representative values,
         // and, if `sign`, the row −slack ≤ 0.
         let mk_row = |at: &mut Triplets,
@@ -424,9 +441,9 @@ impl Problem {
             for s in &slots {
                 match s {
                     Slot::Static(i) if matches!(statics[*i], StaticRegion::In(..)) => {
-                        let (ne, mu) = match &statics[*i] {
-                            StaticRegion::In(k, mu) => (k.es.len(), *mu),
-                            StaticRegion::Out(..) => (0, 0.0),
+                        let ne = match &statics[*i] {
+                            StaticRegion::In(k, _) => k.es.len(),
+                            StaticRegion::Out(..) => 0,
                         };
                         // the w_e carry no cost: their sign rows stay
                         let w: Vec<RowH> = (0..ne)
@@ -437,7 +454,7 @@ impl Problem {
                         let h_sig = at.push(sig_row, off + ne, -1.0);
                         b.push(0.0);
                         *row += 1;
-                        if needs_sign(mu) {
+                        if has_sign_row(eps2, s.weight(&statics, av.sensed_mu)) {
                             at.push(*row, off + ne, -1.0);
                             b.push(0.0);
                             *row += 1;
@@ -451,14 +468,7 @@ impl Problem {
                         off += ne + 1;
                     }
                     _ => {
-                        let mu = match s {
-                            Slot::Static(i) => match &statics[*i] {
-                                StaticRegion::Out(_, mu) => *mu,
-                                StaticRegion::In(_, mu) => *mu,
-                            },
-                            Slot::Sensed(_) => av.sensed_mu,
-                        };
-                        let sign = needs_sign(mu);
+                        let sign = has_sign_row(eps2, s.weight(&statics, av.sensed_mu));
                         rows.push(SlotRows::Out(mk_row(at, b, row, &pr, off, sign)));
                         off += 1;
                     }
@@ -1006,10 +1016,10 @@ impl Problem {
                                 self.qp.a.nzval[self.a_pos[h]] = 0.0;
                             }
                             self.qp.a.nzval[self.a_pos[rh.h_s]] = -1.0;
-                            self.qp.b[rh.row] = if self.eps2 && self.sensed_mu > 0.0 {
-                                1.0
-                            } else {
+                            self.qp.b[rh.row] = if has_sign_row(self.eps2, self.sensed_mu) {
                                 0.0
+                            } else {
+                                1.0
                             };
                         }
                     },

@@ -764,7 +764,7 @@ pub struct StructuredQp {
     p_dest: Vec<u32>,
     /// Destination and value of the static regularisation.
     reg_dest: Vec<(u32, f64)>,
-    /// (dest, nz) for the equality entries of A (value copied each assembly).
+    /// (dest, nz) for the equality entries of A (added to `base` when A changes).
     eq_dest: Vec<(u32, u32)>,
     /// A_Iᵀ W A_I, grouped by destination.
     pairs: PairGroups,
@@ -1705,7 +1705,7 @@ impl StructuredQp {
         let res = Residuals {
             pres: prel,
             dres: inf_norm(&self.rd),
-            dscale: 1.0 + inf_norm(&self.q).max(inf_norm(&pz)).max(inf_norm(&aty)),
+            dscale: dual_scale(&self.q, &pz, &aty),
             pobj: 0.5 * zpz + qz,
             dobj: -0.5 * zpz - by,
             by,
@@ -1879,7 +1879,7 @@ impl StructuredQp {
         for ((p, q), a) in pz.iter().zip(&self.q).zip(&aty) {
             rd = rd.max((p + q + a).abs());
         }
-        let sc = 1.0 + inf_norm(&self.q).max(inf_norm(&pz)).max(inf_norm(&aty));
+        let sc = dual_scale(&self.q, &pz, &aty);
         self.tm = tm;
         self.aty = aty;
         self.pz = pz;
@@ -1954,6 +1954,11 @@ struct Residuals {
 /// `v`, or 0 if it is not finite (an unusable cost constant only loses its scaling role).
 fn finite_or_zero(v: f64) -> f64 {
     if v.is_finite() { v } else { 0.0 }
+}
+
+/// 1 + max(‖q‖∞, ‖P z‖∞, ‖Aᵀ(y, λ)‖∞): what the dual residual is measured against.
+fn dual_scale(q: &[f64], pz: &[f64], aty: &[f64]) -> f64 {
+    1.0 + inf_norm(q).max(inf_norm(pz)).max(inf_norm(aty))
 }
 
 fn inf_norm(v: &[f64]) -> f64 {
