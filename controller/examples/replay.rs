@@ -165,6 +165,16 @@ fn main() -> anyhow::Result<()> {
         ipm as f64 / n as f64,
         1e3 * total / ipm.max(1) as f64
     );
+    let mut it: Vec<u32> = steps.iter().map(|s| s.3).collect();
+    it.sort_unstable();
+    let qi = |p: f64| it[((n as f64 - 1.0) * p).round() as usize];
+    println!(
+        "[replay] IPM iterations per step: median {}  p90 {}  p99 {}  max {}",
+        qi(0.5),
+        qi(0.9),
+        qi(0.99),
+        it[n - 1]
+    );
     if let Some(k) = std::env::var("REPLAY_WORST")
         .ok()
         .and_then(|v| v.parse::<usize>().ok())
