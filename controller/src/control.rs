@@ -213,6 +213,7 @@ impl Controller {
                         tol: sc.qp_tol,
                         max_iter: sc.qp_max_iter.max(60),
                         warm_start: sc.qp_warm_start,
+                        riccati: true,
                     },
                 )
                 .map_err(|e| DesignError::Qp(e.to_string()))?,

@@ -29,7 +29,7 @@
 //! factorisable, Vanderbei 1995); up to three steps of iterative refinement
 //! against the unregularised matrix remove the bias of δ.
 //!
-//! # Why this factorisation (and not a Riccati recursion)
+//! # Factorisation: the block structure
 //! The KKT unknowns are ordered block by block: block k holds the primal
 //! variables of stage k (x_k, u_k and its slacks, from [`crate::qp::Layout`])
 //! followed by the multipliers of the equality rows whose first stage is k
@@ -61,6 +61,23 @@
 //! E_k couples the dynamics multipliers to x_{k+1} only). The cost per
 //! iteration is linear in N.
 //!
+//! # Default: the Riccati elimination of the same blocks
+//! When the detected pattern has the dynamics form (every row of E_k a single
+//! entry pairing x_{k+1} with a multiplier), the factorisation runs the blocks
+//! backward instead, as a Riccati recursion (module `riccati`): the pair
+//! (x_{k+1}, λ_k) is eliminated with its explicit inverse, which adds
+//! [A B]ᵀ P_{k+1} [A B] (from the nonzeros of A and B only) to stage k, and
+//! only the inputs are then factorised densely; the L1-priced state-bound
+//! slack is eliminated in closed form, in a form without cancellation. The
+//! generic block LDLᵀ above stays as the fallback of any iteration whose
+//! recursion fails its cancellation test or overflows, as the path for any
+//! structure the recursion does not cover (an equality row other than the
+//! dynamics inside a stage, whose multiplier it would eliminate before the
+//! states), and as the second formulation of the
+//! tests (`riccati_kkt_solve_equals_generic`). Measured on the UAV flight:
+//! 486 → 453 µs per IPM iteration (whole-step time over IPM iterations), the
+//! take-off window 410 → 372 µs.
+//!
 //! # Termination, deadline, infeasibility
 //! * Converged when the primal residual of every row is below `tol` relative to
 //!   that row (1 + max(|b_r|, |(Az)_r|): a far bound must not loosen the test of
@@ -83,6 +100,8 @@ use std::time::Instant;
 
 use crate::qp::{QpData, QpError, QpOutcome, QpSolver, QpStatus};
 
+mod riccati;
+
 /// Settings of the structured backend.
 #[derive(Debug, Clone, Copy)]
 pub struct StructuredOptions {
@@ -93,6 +112,10 @@ pub struct StructuredOptions {
     /// Honour [`QpSolver::warm_start_next`]: start from the last primal–dual point
     /// with re-centred slacks and multipliers instead of the cold initial point.
     pub warm_start: bool,
+    /// Factorise by the Riccati elimination of the stage blocks when the
+    /// structure allows it (see `riccati`); `false` keeps the generic dense
+    /// block LDLᵀ (the second formulation the tests compare against).
+    pub riccati: bool,
 }
 
 impl Default for StructuredOptions {
@@ -101,6 +124,7 @@ impl Default for StructuredOptions {
             tol: 1e-8,
             max_iter: 60,
             warm_start: true,
+            riccati: true,
         }
     }
 }
@@ -263,6 +287,16 @@ struct BlockLdl {
     /// Schur updates (core destination, slot a, slot b) of each leaf, CSR.
     lsp: Vec<usize>,
     lsch: Vec<(u32, u32, u32)>,
+    /// The Riccati elimination of the stage blocks, when it applies.
+    ric: Option<riccati::Plan>,
+    /// Whether the last factorisation is the Riccati one.
+    ric_active: bool,
+    /// Dynamic regularisations of the leaves in the last factorisation.
+    n_dyn_leaves: usize,
+    /// Factorisations that fell back from the Riccati to the generic path.
+    ric_fallbacks: u64,
+    /// The global block before the Riccati factorisation (restored on a fallback).
+    gsave: Vec<f64>,
 }
 
 impl BlockLdl {
@@ -409,7 +443,10 @@ impl BlockLdl {
     }
 
     /// Factorises the assembled matrix in `m` (overwritten).
-    fn factor(&mut self) {
+    /// `w`, `a`: the barrier weights and the scaled A (for the closed-form
+    /// slacks of the Riccati path); `def`: the deferred pairs, added before a
+    /// generic factorisation.
+    fn factor(&mut self, w: &[f64], a: &[f64], def: &PairGroups) {
         self.n_dyn = 0;
         // scalar pivots of the leaves, and their Schur complements on the blocks
         for l in 0..self.lptr.len() - 1 {
@@ -432,6 +469,75 @@ impl BlockLdl {
                 self.m[dst as usize] -= p * la * lb;
             }
         }
+        let nb = self.nb;
+        let ng = self.bsize(nb);
+        let gd = self.doff[nb];
+        self.ric_active = false;
+        self.n_dyn_leaves = self.n_dyn;
+        if let Some(mut plan) = self.ric.take() {
+            self.gsave.copy_from_slice(&self.m[gd..gd + ng * ng]);
+            self.ric_active = plan.factor(self, w, a);
+            self.ric = Some(plan);
+            if self.ric_active {
+                self.factor_global();
+                let g0 = self.boff[nb];
+                self.ric_active = self.dinv[g0..g0 + ng].iter().all(|v| v.is_finite())
+                    && self.m[gd..gd + ng * ng].iter().all(|v| v.is_finite());
+            }
+            if !self.ric_active {
+                self.fallback(w, def);
+            }
+        } else {
+            def.add_to(&mut self.m, w);
+            self.factor_generic(false);
+        }
+    }
+
+    /// Replaces a Riccati factorisation by the generic one (the deferred pairs
+    /// join the KKT storage).
+    fn fallback(&mut self, w: &[f64], def: &PairGroups) {
+        self.ric_fallbacks += 1;
+        def.add_to(&mut self.m, w);
+        self.factor_generic(true);
+    }
+
+    /// The generic factorisation of the stage and global blocks (leaves done):
+    /// also the fallback of a Riccati factorisation, whose only write to the
+    /// assembled storage, the global block, is undone first.
+    fn factor_generic(&mut self, undo: bool) {
+        let nb = self.nb;
+        let ng = self.bsize(nb);
+        let gd = self.doff[nb];
+        if undo {
+            self.m[gd..gd + ng * ng].copy_from_slice(&self.gsave);
+        }
+        self.n_dyn = self.n_dyn_leaves;
+        self.ric_active = false;
+        self.factor_blocks();
+        self.factor_global();
+    }
+
+    /// LDLᵀ of the global block (its Schur complement accumulated).
+    fn factor_global(&mut self) {
+        let nb = self.nb;
+        let ng = self.bsize(nb);
+        let gd = self.doff[nb];
+        let g0 = self.boff[nb];
+        Self::factor_dense(
+            &mut self.m[gd..gd + ng * ng],
+            ng,
+            &mut self.d[g0..g0 + ng],
+            &self.signs[g0..g0 + ng],
+            &mut self.n_dyn,
+        );
+        for j in g0..g0 + ng {
+            self.dinv[j] = 1.0 / self.d[j];
+        }
+    }
+
+    /// The generic block LDLᵀ of the stage blocks (the global block's Schur
+    /// complement accumulated, not factorised).
+    fn factor_blocks(&mut self) {
         let nb = self.nb;
         let ng = self.bsize(nb);
         let na = self.gact.len();
@@ -523,18 +629,6 @@ impl BlockLdl {
                 }
             }
         }
-
-        let g0 = self.boff[nb];
-        Self::factor_dense(
-            &mut self.m[gd..gd + ng * ng],
-            ng,
-            &mut self.d[g0..g0 + ng],
-            &self.signs[g0..g0 + ng],
-            &mut self.n_dyn,
-        );
-        for j in g0..g0 + ng {
-            self.dinv[j] = 1.0 / self.d[j];
-        }
     }
 
     /// Solves in place (r in KKT order).
@@ -549,7 +643,16 @@ impl BlockLdl {
                 r[self.lnbr[t]] -= self.m[self.lo_off + t] * rl;
             }
         }
-        self.solve_core(r);
+        match self.ric.take() {
+            Some(mut plan) if self.ric_active => {
+                plan.solve(self, r);
+                self.ric = Some(plan);
+            }
+            other => {
+                self.ric = other;
+                self.solve_core(r);
+            }
+        }
         for l in 0..self.lptr.len() - 1 {
             let pos = ncore + l;
             let mut v = r[pos] * self.dinv[pos];
@@ -766,8 +869,11 @@ pub struct StructuredQp {
     reg_dest: Vec<(u32, f64)>,
     /// (dest, nz) for the equality entries of A (added to `base` when A changes).
     eq_dest: Vec<(u32, u32)>,
-    /// A_Iᵀ W A_I, grouped by destination.
+    /// A_Iᵀ W A_I, grouped by destination (without the deferred rows).
     pairs: PairGroups,
+    /// The rows of the slacks that the Riccati path eliminates in closed form:
+    /// added to the KKT storage only for the generic factorisation.
+    pairs_def: PairGroups,
     // iterates
     z: Vec<f64>,
     y: Vec<f64>,
@@ -1242,7 +1348,91 @@ impl StructuredQp {
             bsz: (0..=nb).map(|k| boff[k + 1] - boff[k]).collect(),
             tail: doff[nb] + (boff[nb + 1] - boff[nb]).pow(2),
         };
-        let ldl = BlockLdl {
+        // Slacks the Riccati path eliminates in closed form (see `riccati`): primal
+        // stage variables of a block with states, no equality row, no coupling in P
+        // but their own diagonal, every inequality row holding only the slack and at
+        // most one state of the same stage (the L1-priced state-bound slack).
+        let mut slacks: Vec<riccati::StableSlack> = Vec::new();
+        let mut row_def = vec![false; mi];
+        if opt.riccati {
+            let mut xset = vec![false; ncore];
+            for k in 1..nb {
+                for &p in &erow[erp[k - 1]..erp[k]] {
+                    xset[boff[k] + p] = true;
+                }
+            }
+            let mut p_offdiag = vec![false; n];
+            for j in 0..n {
+                for t in data.p.colptr[j]..data.p.colptr[j + 1] {
+                    let i = data.p.rowval[t];
+                    if i != j {
+                        p_offdiag[i] = true;
+                        p_offdiag[j] = true;
+                    }
+                }
+            }
+            for v in 0..n {
+                let kp = kpos[v];
+                if is_leaf[v] || kp >= ncore || p_offdiag[v] {
+                    continue;
+                }
+                let (k, pos) = blk(kp);
+                if k == 0 || k >= nb {
+                    continue;
+                }
+                let mut rows = Vec::new();
+                let mut ok = true;
+                for t in data.a.colptr[v]..data.a.colptr[v + 1] {
+                    let r = data.a.rowval[t];
+                    if r < me {
+                        ok = false;
+                        break;
+                    }
+                    let i = r - me;
+                    let es = &rent[rptr[i]..rptr[i + 1]];
+                    let mut alpha = (u32::MAX, u32::MAX);
+                    for &(c, tc) in es {
+                        if c == v {
+                            continue;
+                        }
+                        if alpha.0 != u32::MAX || !xset[kpos[c]] || blk(kpos[c]).0 != k {
+                            ok = false;
+                        }
+                        alpha = (tc as u32, (kpos[c] - boff[k]) as u32);
+                    }
+                    if !ok {
+                        break;
+                    }
+                    rows.push(riccati::SlackRow {
+                        row: i as u32,
+                        beta: t as u32,
+                        alpha: alpha.0,
+                        xpos: alpha.1,
+                    });
+                }
+                if ok && !rows.is_empty() {
+                    slacks.push(riccati::StableSlack {
+                        block: k,
+                        pos,
+                        rows,
+                    });
+                }
+            }
+        }
+        // structural pattern of the assembled matrix (after the leaves)
+        let mut pat = vec![false; total];
+        for &(a, c) in &ents {
+            if a < ncore && c < ncore {
+                pat[dest(a, c)] = true;
+            }
+        }
+        for &(d, _, _) in &lsch {
+            pat[d as usize] = true;
+        }
+        for &(d, _) in &reg_dest {
+            pat[d as usize] = true;
+        }
+        let mut ldl = BlockLdl {
             nb,
             boff,
             doff,
@@ -1266,7 +1456,26 @@ impl StructuredQp {
             lnbr,
             lsp,
             lsch,
+            ric: None,
+            ric_active: false,
+            n_dyn_leaves: 0,
+            ric_fallbacks: 0,
+            gsave: vec![0.0; ng * ng],
         };
+        if opt.riccati {
+            ldl.ric = riccati::Plan::detect(&ldl, &pat, &slacks);
+        }
+        if ldl.ric.is_some() {
+            for sl in &slacks {
+                for r in &sl.rows {
+                    row_def[r.row as usize] = true;
+                }
+            }
+        }
+        // the deferred pairs: the rows of the closed-form slacks, assembled only
+        // for the generic path
+        let (pairs_def, pairs_main): (Vec<Pair>, Vec<Pair>) =
+            pairs.iter().partition(|p| row_def[p.row as usize]);
         let mut ai_colptr = vec![0usize];
         let (mut ai_rowval, mut ai_nz) = (Vec::new(), Vec::new());
         for j in 0..n {
@@ -1314,7 +1523,8 @@ impl StructuredQp {
             p_dest,
             reg_dest,
             eq_dest,
-            pairs: PairGroups::new(&pairs),
+            pairs: PairGroups::new(&pairs_main),
+            pairs_def: PairGroups::new(&pairs_def),
             z: vec![0.0; n],
             y: vec![0.0; me],
             lam: vec![0.0; mi],
@@ -1482,6 +1692,7 @@ impl StructuredQp {
             self.base[d as usize] += self.a_nzval[t as usize];
         }
         self.pairs.refresh(&self.a_nzval);
+        self.pairs_def.refresh(&self.a_nzval);
         for (v, &t) in self.ai_val.iter_mut().zip(&self.ai_nz) {
             *v = self.a_nzval[t as usize];
         }
@@ -1574,7 +1785,7 @@ impl StructuredQp {
         }
         m[ldl.tail..].copy_from_slice(&self.base[ldl.tail..]);
         self.pairs.add_to(m, &self.w);
-        self.ldl.factor();
+        self.ldl.factor(&self.w, &self.a_nzval, &self.pairs_def);
     }
 
     /// Unregularised reduced KKT times (vz, vy) into (oz, oy); uses `tm`.
@@ -1606,6 +1817,18 @@ impl StructuredQp {
             self.kv[self.kpos[n + r]] = self.rhs_y[r];
         }
         self.ldl.solve(&mut self.kv);
+        if self.ldl.ric_active && !self.kv.iter().all(|v| v.is_finite()) {
+            // a Riccati factorisation that overflows in the solve: redo this
+            // iteration's factorisation generically and solve again
+            self.ldl.fallback(&self.w, &self.pairs_def);
+            for v in 0..n {
+                self.kv[self.kpos[v]] = self.rhs_z[v];
+            }
+            for r in 0..me {
+                self.kv[self.kpos[n + r]] = self.rhs_y[r];
+            }
+            self.ldl.solve(&mut self.kv);
+        }
         for v in 0..n {
             self.dz[v] = self.kv[self.kpos[v]];
         }
@@ -2330,6 +2553,81 @@ mod tests {
             let qps = record_qps(&s, 24, n_obs, 4);
             check_against_clarabel(&qps, &format!("uav obs{n_obs}"));
         }
+    }
+
+    /// The Riccati factorisation against the second formulation, the generic block
+    /// LDLᵀ: the same KKT systems (recorded closed-loop QPs, random barrier
+    /// weights over twelve decades, random right-hand sides) must give the same
+    /// Newton directions, and these must satisfy the unregularised system.
+    #[test]
+    fn riccati_kkt_solve_equals_generic() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut checked = 0;
+        for (name, n_obs) in [
+            ("uav_cluttered.toml", 8usize),
+            ("ball_plate_t1.toml", 0),
+            ("ball_plate_t2.toml", 0),
+        ] {
+            let s = scenario(name);
+            for qp in record_qps(&s, 6, n_obs, 3) {
+                let mut ric = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
+                let generic = StructuredOptions {
+                    riccati: false,
+                    ..StructuredOptions::default()
+                };
+                let mut gen_qp = StructuredQp::new(&qp, generic).unwrap();
+                assert!(ric.ldl.ric.is_some(), "{name}: the Riccati path must apply");
+                assert!(gen_qp.ldl.ric.is_none());
+                for trial in 0..4 {
+                    let span = if trial < 3 { 12.0 } else { 20.0 };
+                    let w: Vec<f64> = (0..ric.mi)
+                        .map(|_| 10f64.powf(span * next() - span / 2.0))
+                        .collect();
+                    let rz: Vec<f64> = (0..ric.n).map(|_| next() - 0.5).collect();
+                    let ry: Vec<f64> = (0..ric.me).map(|_| next() - 0.5).collect();
+                    for q in [&mut ric, &mut gen_qp] {
+                        q.w.copy_from_slice(&w);
+                        q.assemble_factor();
+                        q.rhs_z.copy_from_slice(&rz);
+                        q.rhs_y.copy_from_slice(&ry);
+                        q.refine = false;
+                        q.kkt_solve();
+                    }
+                    if trial < 3 {
+                        assert!(ric.ldl.ric_active, "{name} trial {trial}: fell back");
+                    }
+                    // Random weights make ill-conditioned systems (the directions of the
+                    // two factorisations differ along near-null directions), so the
+                    // measure is the residual against the unregularised matrix: the
+                    // Riccati one within 10× the generic one, and tiny relative to
+                    // the solution.
+                    let mut res = [0.0f64; 2];
+                    for (k, q) in [&mut ric, &mut gen_qp].into_iter().enumerate() {
+                        let (dz, dy) = (q.dz.clone(), q.dy.clone());
+                        let (mut tz, mut ty) = (vec![0.0; q.n], vec![0.0; q.me]);
+                        q.kkt_mul(&dz, &dy, &mut tz, &mut ty);
+                        for (t, r) in tz.iter().zip(&rz).chain(ty.iter().zip(&ry)) {
+                            res[k] = res[k].max((t - r).abs());
+                        }
+                    }
+                    let scale = 1.0 + inf_norm(&ric.dz).max(inf_norm(&ric.dy));
+                    assert!(
+                        res[0] <= 10.0 * res[1] + 1e-12 && res[0] <= 1e-9 * scale,
+                        "{name} trial {trial}: residual {:e} (generic {:e}, solution {scale:e})",
+                        res[0],
+                        res[1]
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked >= 12);
     }
 
     #[test]

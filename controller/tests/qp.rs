@@ -189,6 +189,7 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                             tol: opt.tol,
                             max_iter: s.controller.solver.qp_max_iter.max(60),
                             warm_start: false,
+                            riccati: true,
                         },
                     )
                     .unwrap(),

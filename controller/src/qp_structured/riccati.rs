@@ -1,0 +1,764 @@
+//! Riccati elimination of the stage blocks (the default factorisation when the
+//! structure allows it).
+//!
+//! # What it exploits
+//! The generic block LDLᵀ of the parent module factorises each stage block
+//! `[x_k, u_k, σ_k, λ_k]` (29 wide for the UAV) densely, multipliers included.
+//! But the dynamics multipliers λ_k enter the KKT matrix in a fixed pattern:
+//! λ_k couples to x_{k+1} through a diagonal E (the identity, scaled) and to
+//! (x_k, u_k) through a sparse F (−[A B], scaled). Eliminating the *pair*
+//! (x_{k+1}, λ_k) at once, backward in time, with the explicit inverse
+//!
+//! ```text
+//! [ P  E ]⁻¹   [ 0    E⁻¹        ]
+//! [ E  0 ]   = [ E⁻¹  −E⁻¹ P E⁻¹ ]      (P: the Schur complement on x_{k+1})
+//! ```
+//!
+//! leaves on (x_k, u_k) the update F'ᵀ P F' with F' = E⁻¹ F — the Riccati
+//! term [A B]ᵀ P [A B] — computed from the nonzeros of F only, and no
+//! factorisation of P at all. The rest of block k, R_k = (U_k, X_k) with U_k
+//! the inputs and slacks and X_k = x_k, is then reduced by a dense LDLᵀ of its
+//! U_k columns only, whose Schur complement on X_k is the next P. The globals
+//! (θ and the rest of the arrow) ride along as extra trailing rows of every
+//! block, and their accumulated Schur complement is factorised last, as in the
+//! generic path.
+//!
+//! # Closed-form slacks
+//! The L1-priced state-bound slack σ_k (rows x_j − σ ≤ x̄_j, x_j + σ ≥ x̲_j,
+//! σ ≥ 0) would sit in U_k and be eliminated before the states it bounds. Near
+//! the end of a solve, with a bound active and σ = 0, its Schur update on x_j is
+//! W_i α² − (W_i α β)² / S, a difference of two numbers of the size of the
+//! largest barrier weight (1e16 after scaling) that leaves nothing of the
+//! states' own curvature; the recursion then carries that error backward
+//! through every P. So such slacks ([`StableSlack`]: every row holds the slack
+//! and at most one state of its stage) leave U_k, their rows are not assembled
+//! for this path, and their elimination is added to the states in the form
+//!
+//! ```text
+//! (j, j):  [ (S − Σ_{i∈j} w'_i) Σ_{i∈j} w'_i v_i² + Σ_{i<l∈j} w'_i w'_l (v_i − v_l)² ] / S,
+//! (j, j'): −g_j g_j' / S,    w'_i = W_i β_i², v_i = α_i / β_i, g_j = Σ_{i∈j} W_i α_i β_i,
+//! ```
+//!
+//! (S the slack's pivot), a sum of non-negative terms on the diagonal, where
+//! S − Σ_{i∈j} w'_i is summed from the other rows, never subtracted.
+//!
+//! # Safeguards
+//! A P_k whose diagonal is not positive and finite, or that lost more than
+//! [`RIC_CANCEL`] of its size to the inputs' Schur update, and any non-finite
+//! entry, make [`Plan::factor`] return `false`; the caller then assembles the
+//! deferred rows and takes the generic factorisation for that iteration. A
+//! solve that overflows does the same.
+//!
+//! Per UAV stage the factorisation costs about 2 k multiply–adds instead of
+//! about 8 k for the dense 29-wide block, and the solve touches 20-wide instead
+//! of 29-wide blocks.
+//!
+//! # When it applies
+//! [`Plan::detect`] checks the pattern: every row of every E_k has exactly one
+//! structural nonzero, in distinct multiplier columns that no global and no
+//! other multiplier of the block touches, and no block after the first holds
+//! a multiplier besides its λ_k. Anything else (say, a rate constraint coupling
+//! u_k and u_{k+1}, or an equality row inside a stage) keeps the generic
+//! factorisation. The
+//! multipliers' static regularisation −δ is left out of the pair (the pair's
+//! inverse is exact); the iterative refinement of the parent works against
+//! the unregularised matrix in both paths.
+
+use super::{BlockLdl, DYN_DELTA, DYN_EPS};
+
+/// Largest ratio of a state's diagonal before and after the Schur update of its
+/// block's inputs and slacks that the Riccati factorisation accepts (ten digits
+/// lost); beyond it the iteration takes the generic factorisation, whose order
+/// (states before their slacks) has no such cancellation. Measured on the
+/// double-integrator test QP: the last iteration's ratio is about 1e16 and,
+/// without the test, the recursion overflows.
+const RIC_CANCEL: f64 = 1e10;
+
+/// An inequality row of a closed-form slack v: β v (+ α x_j) ≤ b.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct SlackRow {
+    /// Inequality row (index into the barrier weights).
+    pub row: u32,
+    /// Nonzero of A holding β.
+    pub beta: u32,
+    /// Nonzero of A holding α (`u32::MAX`: the row holds v alone).
+    pub alpha: u32,
+    /// Position of the state x_j in the block.
+    pub xpos: u32,
+}
+
+/// A slack eliminated in closed form: its rows touch only itself and one state
+/// of its own stage each (the L1-priced state-bound slack σ_k).
+#[derive(Debug, Clone)]
+pub(super) struct StableSlack {
+    /// Stage block and position in it.
+    pub block: usize,
+    pub pos: usize,
+    /// Its inequality rows.
+    pub rows: Vec<SlackRow>,
+}
+
+/// A closed-form slack inside a [`Blk`]: rows sorted by state, with the state's
+/// index in T_k.
+#[derive(Debug, Clone)]
+struct Sl {
+    /// KKT index of v and the location of its diagonal (P_vv + δ) in the storage.
+    kp: usize,
+    vloc: usize,
+    /// (row, β nonzero, α nonzero or `u32::MAX`, T index of the state or `u32::MAX`).
+    rows: Vec<(u32, u32, u32, u32)>,
+    /// Offset of its per-row g_i = W_i α_i β_i in [`Plan::sg`], and its index in [`Plan::sinv`].
+    goff: usize,
+    sidx: usize,
+}
+
+/// One stage block of the elimination.
+#[derive(Debug, Clone)]
+struct Blk {
+    /// Columns eliminated densely (U_k), then X_k, then the active globals.
+    nu: usize,
+    nr: usize,
+    nt: usize,
+    /// Offset of the nt × nt column-major work matrix T_k in [`Plan::t`].
+    toff: usize,
+    /// KKT index of each T_k row: U_k and X_k positions, then the active globals.
+    kidx: Vec<usize>,
+    /// KKT index of the multiplier λ_i paired with x_{k+1,i} (row i of E_k).
+    lam: Vec<usize>,
+    /// Location in the KKT storage of each pair's E entry.
+    eloc: Vec<usize>,
+    /// Nonzeros of F = KKT\[λ_i, R_j\]: (i, j, location).
+    fent: Vec<(u32, u32, u32)>,
+    /// Offset of this block's F' = E⁻¹F values in [`Plan::fv`].
+    foff: usize,
+    /// KKT index of R_j for each F nonzero.
+    fk: Vec<u32>,
+    /// Row starts of F (the nonzeros are sorted by pair i).
+    fptr: Vec<usize>,
+    /// Offset of the pairs' 1 / e in [`Plan::ei`].
+    eioff: usize,
+    /// Offsets of the pair's P (full, row-major nx × nx) and C (row-major na × nx)
+    /// in [`Plan::pf`] and [`Plan::cf`].
+    pfoff: usize,
+    cfoff: usize,
+    /// Gather of T_k from the KKT storage: (T index, location).
+    gath: Vec<(u32, u32)>,
+    /// The block's closed-form slacks.
+    sl: Vec<Sl>,
+}
+
+/// The Riccati factorisation plan and its numeric storage.
+#[derive(Debug, Clone)]
+pub(super) struct Plan {
+    blocks: Vec<Blk>,
+    t: Vec<f64>,
+    fv: Vec<f64>,
+    /// Each pair's P (the Schur complement on x_{k+1}, full) and C (its coupling
+    /// to the globals), copied out of T_{k+1} for contiguous access.
+    pf: Vec<f64>,
+    cf: Vec<f64>,
+    /// 1 / e of every pair (offset `pfoff`-like: `eoff` of the block).
+    ei: Vec<f64>,
+    /// Scratch: Q = P F' (column-major, then row-major), two nx vectors, one nt vector.
+    qc: Vec<f64>,
+    q: Vec<f64>,
+    wa: Vec<f64>,
+    wb: Vec<f64>,
+    fl: Vec<f64>,
+    dx: Vec<f64>,
+    /// Per closed-form slack: 1 / S (its pivot); per slack row: g_i = W_i α_i β_i.
+    sinv: Vec<f64>,
+    sg: Vec<f64>,
+    /// Scratch of the closed-form slacks: suffix sums, (T index, g_j) per group.
+    dx2: Vec<f64>,
+    sgrp: Vec<(usize, f64)>,
+}
+
+impl Plan {
+    /// The plan, if the assembled pattern `pat` (over the KKT storage of `ldl`)
+    /// has the pair structure; `None` keeps the generic factorisation.
+    pub(super) fn detect(ldl: &BlockLdl, pat: &[bool], slacks: &[StableSlack]) -> Option<Plan> {
+        let nb = ldl.nb;
+        if nb < 2 {
+            return None;
+        }
+        let na = ldl.gact.len();
+        let g0 = ldl.boff[nb];
+        let loc = |k: usize, a: usize, c: usize| -> usize {
+            let n = ldl.bsize(k);
+            ldl.doff[k] + a.min(c) * n + a.max(c)
+        };
+        // pairs of block k: (row ii of E_k ↔ multiplier column)
+        let mut lamcol: Vec<Vec<usize>> = vec![Vec::new(); nb];
+        for (k, lc) in lamcol.iter_mut().enumerate().take(nb - 1) {
+            let n = ldl.bsize(k);
+            let rows = ldl.erp[k + 1] - ldl.erp[k];
+            let mut used = vec![false; n];
+            for ii in 0..rows {
+                let base = ldl.eoff[k] + ii * n;
+                let cols: Vec<usize> = (0..n).filter(|&c| pat[base + c]).collect();
+                if cols.len() != 1 {
+                    return None;
+                }
+                let c = cols[0];
+                if used[c] || ldl.signs[ldl.boff[k] + c] >= 0 {
+                    return None;
+                }
+                used[c] = true;
+                // no global and no other multiplier of the pair set touches λ
+                if (0..na).any(|a| pat[ldl.goff[k] + a * n + c]) {
+                    return None;
+                }
+                lc.push(c);
+            }
+            for (i, &c) in lc.iter().enumerate() {
+                for &c2 in &lc[..i] {
+                    if pat[loc(k, c, c2)] {
+                        return None;
+                    }
+                }
+            }
+        }
+        let mut blocks = Vec::with_capacity(nb);
+        let (mut toff, mut foff, mut pfoff, mut cfoff) = (0usize, 0usize, 0usize, 0usize);
+        let mut eioff = 0usize;
+        let (mut sgoff, mut nsl) = (0usize, 0usize);
+        let max_rows = slacks.iter().map(|s| s.rows.len()).max().unwrap_or(0);
+        let (mut nx_max, mut nr_max, mut nt_max) = (0usize, 0usize, 0usize);
+        for k in 0..nb {
+            let n = ldl.bsize(k);
+            let b0 = ldl.boff[k];
+            let xs: &[usize] = if k > 0 {
+                &ldl.erow[ldl.erp[k - 1]..ldl.erp[k]]
+            } else {
+                &[]
+            };
+            let mut role = vec![0u8; n]; // 0 U, 1 X, 2 Λ, 3 closed-form slack
+            for &p in xs {
+                role[p] = 1;
+            }
+            for &c in &lamcol[k] {
+                if role[c] != 0 {
+                    return None;
+                }
+                role[c] = 2;
+            }
+            let my_slacks: Vec<&StableSlack> = slacks.iter().filter(|s| s.block == k).collect();
+            for sl in &my_slacks {
+                if role[sl.pos] != 0 {
+                    return None;
+                }
+                role[sl.pos] = 3;
+            }
+            // a closed-form slack touches nothing but its states (and itself)
+            for sl in &my_slacks {
+                for q in 0..n {
+                    if q != sl.pos && pat[loc(k, sl.pos, q)] && role[q] != 1 {
+                        return None;
+                    }
+                }
+                if (0..na).any(|a| pat[ldl.goff[k] + a * n + sl.pos]) {
+                    return None;
+                }
+            }
+            let mut rpos: Vec<usize> = (0..n).filter(|&p| role[p] == 0).collect();
+            let nu = rpos.len();
+            // A multiplier eliminated before the states it constrains (the terminal
+            // equality x(N) = x_a: its pivot is −δ alone) would amplify by 1/δ; such
+            // blocks keep the generic order, which takes the states first.
+            if k > 0 && rpos.iter().any(|&p| ldl.signs[b0 + p] < 0) {
+                return None;
+            }
+            rpos.extend_from_slice(xs);
+            let nr = rpos.len();
+            let nt = nr + na;
+            let mut kidx: Vec<usize> = rpos.iter().map(|&p| b0 + p).collect();
+            kidx.extend(ldl.gact.iter().map(|&g| g0 + g));
+            let mut gath = Vec::new();
+            for t2 in 0..nr {
+                for t1 in t2..nr {
+                    let l = loc(k, rpos[t1], rpos[t2]);
+                    if pat[l] {
+                        gath.push(((t2 * nt + t1) as u32, l as u32));
+                    }
+                }
+                for a in 0..na {
+                    let l = ldl.goff[k] + a * n + rpos[t2];
+                    if pat[l] {
+                        gath.push(((t2 * nt + nr + a) as u32, l as u32));
+                    }
+                }
+            }
+            let mut fent = Vec::new();
+            let mut eloc = Vec::new();
+            for (i, &c) in lamcol[k].iter().enumerate() {
+                eloc.push(ldl.eoff[k] + i * n + c);
+                for (j, &p) in rpos.iter().enumerate() {
+                    let l = loc(k, c, p);
+                    if pat[l] {
+                        fent.push((i as u32, j as u32, l as u32));
+                    }
+                }
+            }
+            let nfe = fent.len();
+            let mut sl = Vec::new();
+            for st in &my_slacks {
+                let mut rows: Vec<(u32, u32, u32, u32)> = Vec::new();
+                for r in &st.rows {
+                    let xt = if r.alpha == u32::MAX {
+                        u32::MAX
+                    } else {
+                        match xs.iter().position(|&p| p == r.xpos as usize) {
+                            Some(i) => (nu + i) as u32,
+                            None => return None,
+                        }
+                    };
+                    rows.push((r.row, r.beta, r.alpha, xt));
+                }
+                rows.sort_by_key(|r| r.3);
+                sl.push(Sl {
+                    kp: b0 + st.pos,
+                    vloc: loc(k, st.pos, st.pos),
+                    goff: sgoff,
+                    sidx: nsl,
+                    rows,
+                });
+                sgoff += st.rows.len();
+                nsl += 1;
+            }
+            let fk: Vec<u32> = fent
+                .iter()
+                .map(|&(_, j, _)| kidx[j as usize] as u32)
+                .collect();
+            let nxp = lamcol[k].len();
+            let mut fptr = vec![0usize; nxp + 1];
+            for &(i, _, _) in &fent {
+                fptr[i as usize + 1] += 1;
+            }
+            for i in 0..nxp {
+                fptr[i + 1] += fptr[i];
+            }
+            nx_max = nx_max.max(lamcol[k].len()).max(nr - nu);
+            nr_max = nr_max.max(nr);
+            nt_max = nt_max.max(nt);
+            blocks.push(Blk {
+                nu,
+                nr,
+                nt,
+                toff,
+                kidx,
+                lam: lamcol[k].iter().map(|&c| b0 + c).collect(),
+                eloc,
+                fent,
+                foff,
+                fk,
+                fptr,
+                eioff,
+                sl,
+                pfoff,
+                cfoff,
+                gath,
+            });
+            toff += nt * nt;
+            foff += nfe;
+            pfoff += nxp * nxp;
+            eioff += nxp;
+            cfoff += nxp * na;
+        }
+        // pair sizes must match the next block's X
+        for k in 0..nb - 1 {
+            if blocks[k].lam.len() != blocks[k + 1].nr - blocks[k + 1].nu {
+                return None;
+            }
+        }
+        Some(Plan {
+            blocks,
+            t: vec![0.0; toff],
+            fv: vec![0.0; foff],
+            pf: vec![0.0; pfoff],
+            ei: vec![0.0; eioff],
+            cf: vec![0.0; cfoff],
+            qc: vec![0.0; nx_max * nr_max],
+            q: vec![0.0; nx_max * nr_max],
+            wa: vec![0.0; nx_max],
+            wb: vec![0.0; nx_max],
+            fl: vec![0.0; nt_max],
+            dx: vec![0.0; nr_max],
+            sinv: vec![0.0; nsl],
+            dx2: vec![0.0; max_rows + 1],
+            sgrp: vec![(0, 0.0); max_rows],
+            sg: vec![0.0; sgoff],
+        })
+    }
+
+    /// Factorises the core of `ldl` (leaves already eliminated into `ldl.m`);
+    /// adds the globals' Schur complement to the global block (not factorised
+    /// here). Returns `false` when a P_k fails the cancellation test: the caller
+    /// then restores the global block and takes the generic factorisation.
+    pub(super) fn factor(&mut self, ldl: &mut BlockLdl, w: &[f64], a: &[f64]) -> bool {
+        let nb = ldl.nb;
+        let ng = ldl.bsize(nb);
+        let gd = ldl.doff[nb];
+        let na = ldl.gact.len();
+        for k in (0..nb).rev() {
+            let (head, tail) = self.blocks.split_at(k + 1);
+            let b = &head[k];
+            let nt = b.nt;
+            let nr = b.nr;
+            let (tk, tnext) = self.t.split_at_mut(b.toff + nt * nt);
+            let tk = &mut tk[b.toff..];
+            tk.fill(0.0);
+            for &(ti, l) in &b.gath {
+                tk[ti as usize] = ldl.m[l as usize];
+            }
+            if let Some(b1) = tail.first() {
+                // the pair (x_{k+1}, λ_k): T_k += F'ᵀ P F' on R, −C F' on the globals
+                let nx = b.lam.len();
+                let t1 = &tnext[b1.toff - b.toff - nt * nt..][..b1.nt * b1.nt];
+                let (nu1, nt1, nr1) = (b1.nu, b1.nt, b1.nr);
+                let ps = &mut self.pf[b.pfoff..b.pfoff + nx * nx];
+                for i in 0..nx {
+                    for i2 in 0..=i {
+                        let v = t1[(nu1 + i2) * nt1 + nu1 + i];
+                        ps[i * nx + i2] = v;
+                        ps[i2 * nx + i] = v;
+                    }
+                }
+                let cs = &mut self.cf[b.cfoff..b.cfoff + nx * na];
+                for i in 0..nx {
+                    let col = &t1[(nu1 + i) * nt1 + nr1..(nu1 + i) * nt1 + nr1 + na];
+                    for (a, &c) in col.iter().enumerate() {
+                        cs[a * nx + i] = c;
+                    }
+                }
+                let ei = &mut self.ei[b.eioff..b.eioff + nx];
+                for (e, &l) in ei.iter_mut().zip(&b.eloc) {
+                    *e = 1.0 / ldl.m[l];
+                }
+                let fv = &mut self.fv[b.foff..b.foff + b.fent.len()];
+                for (f, &(i, _, l)) in fv.iter_mut().zip(&b.fent) {
+                    *f = ldl.m[l as usize] * ei[i as usize];
+                }
+                // Q = P F' column by column (contiguous), then row-major
+                let qc = &mut self.qc[..nx * nr];
+                qc.fill(0.0);
+                for (&f, &(i, j, _)) in fv.iter().zip(&b.fent) {
+                    let pc = &ps[i as usize * nx..(i as usize + 1) * nx];
+                    let qj = &mut qc[j as usize * nx..(j as usize + 1) * nx];
+                    for (x, &p) in qj.iter_mut().zip(pc) {
+                        *x += p * f;
+                    }
+                }
+                let q = &mut self.q[..nx * nr];
+                for j in 0..nr {
+                    for i in 0..nx {
+                        q[i * nr + j] = qc[j * nx + i];
+                    }
+                }
+                // H̃[j, l] += Σ_i F'[i, l] Q[i, j] for j ≥ l, and −C F' on the globals
+                for (&f, &(i, l, _)) in fv.iter().zip(&b.fent) {
+                    let (i, l) = (i as usize, l as usize);
+                    let dst = &mut tk[l * nt + l..l * nt + nr];
+                    for (x, &qv) in dst.iter_mut().zip(&q[i * nr + l..(i + 1) * nr]) {
+                        *x += f * qv;
+                    }
+                    let col = &mut tk[l * nt + nr..l * nt + nr + na];
+                    let ci = &t1[(nu1 + i) * nt1 + nr1..(nu1 + i) * nt1 + nr1 + na];
+                    for (c, &cv) in col.iter_mut().zip(ci) {
+                        *c -= cv * f;
+                    }
+                }
+            }
+            // closed-form slacks: with w'_i = W_i β_i², v_i = α_i / β_i and the pivot
+            // S = P_vv + δ + Σ_i w'_i, eliminating v adds to the states
+            //   (j, j):  [(S − Σ_{i∈j} w'_i) Σ_{i∈j} w'_i v_i² + Σ_{i<l∈j} w'_i w'_l (v_i − v_l)²] / S
+            //   (j, j'): −g_j g_j' / S,  g_j = Σ_{i∈j} w'_i v_i = Σ_{i∈j} W_i α_i β_i,
+            // every term non-negative on the diagonal: the difference
+            // Σ W_i α_i² − g_j² / S of two numbers of the size of the largest
+            // weight (a cancellation of all digits near the end of a solve) never forms.
+            for sl in &b.sl {
+                let base = ldl.m[sl.vloc];
+                let mut stot = base;
+                for &(i, bt, _, _) in &sl.rows {
+                    let be = a[bt as usize];
+                    stot += w[i as usize] * be * be;
+                }
+                if !(stot > 0.0 && stot.is_finite()) {
+                    return false;
+                }
+                let sinv = 1.0 / stot;
+                self.sinv[sl.sidx] = sinv;
+                // groups of rows on one state (sorted by T index; sign rows last)
+                let rows = &sl.rows;
+                let mut r0 = 0;
+                // weight of every row outside the current group, without subtraction:
+                // base + the sign rows + Σ of the other groups, as a prefix and a suffix
+                let mut prefix = 0.0;
+                let sign_w: f64 = rows
+                    .iter()
+                    .filter(|r| r.3 == u32::MAX)
+                    .map(|&(i, bt, _, _)| w[i as usize] * a[bt as usize] * a[bt as usize])
+                    .sum();
+                // suffix sums of the group weights, computed backwards first
+                let ng_rows = rows.iter().filter(|r| r.3 != u32::MAX).count();
+                let suf = &mut self.dx2[..ng_rows + 1];
+                suf[ng_rows] = 0.0;
+                for t in (0..ng_rows).rev() {
+                    let (i, bt, _, _) = rows[t];
+                    suf[t] = suf[t + 1] + w[i as usize] * a[bt as usize] * a[bt as usize];
+                }
+                let mut gs = 0usize; // groups written so far (for the off-diagonals)
+                while r0 < ng_rows {
+                    let xt = rows[r0].3;
+                    let mut r1 = r0;
+                    while r1 < ng_rows && rows[r1].3 == xt {
+                        r1 += 1;
+                    }
+                    let (mut sw, mut svv, mut g, mut intra) = (0.0, 0.0, 0.0, 0.0);
+                    for t in r0..r1 {
+                        let (i, bt, al, _) = rows[t];
+                        let (be, alv) = (a[bt as usize], a[al as usize]);
+                        let wi = w[i as usize];
+                        let wp = wi * be * be;
+                        let vi = alv / be;
+                        for t2 in r0..t {
+                            let (i2, bt2, al2, _) = rows[t2];
+                            let be2 = a[bt2 as usize];
+                            let wp2 = w[i2 as usize] * be2 * be2;
+                            let dv = vi - a[al2 as usize] / be2;
+                            intra += wp * wp2 * dv * dv;
+                        }
+                        sw += wp;
+                        svv += wp * vi * vi;
+                        let gi = wi * alv * be;
+                        g += gi;
+                        self.sg[sl.goff + t] = gi;
+                    }
+                    let rest = base + sign_w + prefix + suf[r1];
+                    let xt = xt as usize;
+                    tk[xt * nt + xt] += (rest * svv + intra) * sinv;
+                    // off-diagonals against the earlier groups
+                    self.sgrp[gs] = (xt, g);
+                    for &(xt2, g2) in &self.sgrp[..gs] {
+                        let (lo, hi) = (xt.min(xt2), xt.max(xt2));
+                        tk[lo * nt + hi] -= g * g2 * sinv;
+                    }
+                    gs += 1;
+                    prefix += sw;
+                    r0 = r1;
+                }
+                for t in ng_rows..rows.len() {
+                    self.sg[sl.goff + t] = 0.0;
+                }
+            }
+            // the states' diagonal before their Schur update, for the cancellation test
+            let dx = &mut self.dx[..nr - b.nu];
+            for (t, d) in dx.iter_mut().enumerate() {
+                let j = b.nu + t;
+                *d = tk[j * nt + j];
+            }
+            // dense LDLᵀ of the U columns, right-looking: the trailing part becomes
+            // the Schur complement on (X_k, globals).
+            for j in 0..b.nu {
+                let (done, rest) = tk.split_at_mut((j + 1) * nt);
+                let colj = &mut done[j * nt..];
+                let kp = b.kidx[j];
+                let mut p = colj[j];
+                if ldl.signs[kp] > 0 {
+                    if p <= DYN_EPS {
+                        p = DYN_DELTA;
+                        ldl.n_dyn += 1;
+                    }
+                } else if p >= -DYN_EPS {
+                    p = -DYN_DELTA;
+                    ldl.n_dyn += 1;
+                }
+                colj[j] = p;
+                ldl.d[kp] = p;
+                let inv = 1.0 / p;
+                ldl.dinv[kp] = inv;
+                for c in j + 1..nt {
+                    let wc = colj[c];
+                    if wc == 0.0 {
+                        continue;
+                    }
+                    let f = wc * inv;
+                    let dst = &mut rest[(c - j - 1) * nt + c..(c - j) * nt];
+                    for (x, &w) in dst.iter_mut().zip(&colj[c..nt]) {
+                        *x -= w * f;
+                    }
+                }
+                for v in &mut colj[j + 1..nt] {
+                    *v *= inv;
+                }
+            }
+            if !tk.iter().all(|v| v.is_finite()) {
+                return false;
+            }
+            // P_k must stay positive, and must not come out of a cancellation that
+            // lost more than log10(RIC_CANCEL) digits (a slack with a huge barrier
+            // weight eliminated before the state it bounds)
+            for (t, &before) in self.dx[..nr - b.nu].iter().enumerate() {
+                let j = b.nu + t;
+                let after = tk[j * nt + j];
+                if !(after > 0.0 && after.is_finite() && before <= RIC_CANCEL * after) {
+                    return false;
+                }
+            }
+            // the globals' part joins the global block
+            for c in 0..na {
+                let pc = ldl.gact[c];
+                for a in c..na {
+                    let pa = ldl.gact[a];
+                    ldl.m[gd + pc * ng + pa] += tk[(nr + c) * nt + nr + a];
+                }
+            }
+        }
+        true
+    }
+
+    /// Solves the core part of r in place (leaves handled by the caller); the
+    /// global block must already be factorised in `ldl`.
+    pub(super) fn solve(&mut self, ldl: &BlockLdl, r: &mut [f64]) {
+        let nb = ldl.nb;
+        // elimination: stages N … 0
+        for k in (0..nb).rev() {
+            let b = &self.blocks[k];
+            let (nt, nu) = (b.nt, b.nu);
+            let fv = &self.fv[b.foff..b.foff + b.fent.len()];
+            if k + 1 < nb {
+                let b1 = &self.blocks[k + 1];
+                let nx = b.lam.len();
+                let nu1 = b1.nu;
+                let na = b1.nt - b1.nr;
+                let ps = &self.pf[b.pfoff..b.pfoff + nx * nx];
+                let cs = &self.cf[b.cfoff..b.cfoff + nx * na];
+                // w_a = E⁻¹ f_λ; wb = f_x − P w_a
+                let ei = &self.ei[b.eioff..b.eioff + nx];
+                for i in 0..nx {
+                    self.wa[i] = r[b.lam[i]] * ei[i];
+                }
+                let wa = &self.wa[..nx];
+                for i in 0..nx {
+                    let row = &ps[i * nx..(i + 1) * nx];
+                    let wb = r[b1.kidx[nu1 + i]] - super::dot2(row, wa);
+                    self.wb[i] = wb;
+                    let (lo, hi) = (b.fptr[i], b.fptr[i + 1]);
+                    for (&f, &ki) in fv[lo..hi].iter().zip(&b.fk[lo..hi]) {
+                        r[ki as usize] -= f * wb;
+                    }
+                }
+                for (a, &ki) in b1.kidx[b1.nr..].iter().enumerate() {
+                    r[ki] -= super::dot2(&cs[a * nx..(a + 1) * nx], wa);
+                }
+            }
+            for sl in &b.sl {
+                let fv_s = r[sl.kp] * self.sinv[sl.sidx];
+                if fv_s != 0.0 {
+                    for (t, &(_, _, _, xt)) in sl.rows.iter().enumerate() {
+                        if xt != u32::MAX {
+                            r[b.kidx[xt as usize]] -= self.sg[sl.goff + t] * fv_s;
+                        }
+                    }
+                }
+            }
+            let tk = &self.t[b.toff..b.toff + nt * nt];
+            let fl = &mut self.fl[..nt];
+            for (f, &ki) in fl.iter_mut().zip(&b.kidx) {
+                *f = r[ki];
+            }
+            for j in 0..nu {
+                let v = fl[j];
+                if v != 0.0 {
+                    for (x, &l) in fl[j + 1..]
+                        .iter_mut()
+                        .zip(&tk[j * nt + j + 1..(j + 1) * nt])
+                    {
+                        *x -= l * v;
+                    }
+                }
+            }
+            for (f, &ki) in fl.iter().zip(&b.kidx) {
+                r[ki] = *f;
+            }
+        }
+        // globals
+        let ng = ldl.bsize(nb);
+        let g0 = ldl.boff[nb];
+        let gd = ldl.doff[nb];
+        BlockLdl::fwd(&ldl.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
+        for (v, d) in r[g0..g0 + ng].iter_mut().zip(&ldl.dinv[g0..g0 + ng]) {
+            *v *= d;
+        }
+        BlockLdl::bwd(&ldl.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
+        // back-substitution: stages 0 … N
+        for k in 0..nb {
+            let b = &self.blocks[k];
+            let (nt, nu) = (b.nt, b.nu);
+            let tk = &self.t[b.toff..b.toff + nt * nt];
+            let fl = &mut self.fl[..nt];
+            for (f, &ki) in fl.iter_mut().zip(&b.kidx) {
+                *f = r[ki];
+            }
+            for j in (0..nu).rev() {
+                let mut v = fl[j] * ldl.dinv[b.kidx[j]];
+                for (x, &l) in fl[j + 1..].iter().zip(&tk[j * nt + j + 1..(j + 1) * nt]) {
+                    v -= l * x;
+                }
+                fl[j] = v;
+            }
+            for (f, &ki) in fl[..nu].iter().zip(&b.kidx) {
+                r[ki] = *f;
+            }
+            for sl in &b.sl {
+                let mut v = r[sl.kp];
+                for (t, &(_, _, _, xt)) in sl.rows.iter().enumerate() {
+                    if xt != u32::MAX {
+                        v -= self.sg[sl.goff + t] * r[b.kidx[xt as usize]];
+                    }
+                }
+                r[sl.kp] = v * self.sinv[sl.sidx];
+            }
+            if k + 1 < nb {
+                let b1 = &self.blocks[k + 1];
+                let nx = b.lam.len();
+                let nu1 = b1.nu;
+                let na = b1.nt - b1.nr;
+                let ps = &self.pf[b.pfoff..b.pfoff + nx * nx];
+                let cs = &self.cf[b.cfoff..b.cfoff + nx * na];
+                let fv = &self.fv[b.foff..b.foff + b.fent.len()];
+                // v_x = E⁻¹ (f_λ − F v_R) = f_λ / e − F' v_R
+                let ei = &self.ei[b.eioff..b.eioff + nx];
+                for i in 0..nx {
+                    let (lo, hi) = (b.fptr[i], b.fptr[i + 1]);
+                    let mut acc = r[b.lam[i]] * ei[i];
+                    for (&f, &ki) in fv[lo..hi].iter().zip(&b.fk[lo..hi]) {
+                        acc -= f * r[ki as usize];
+                    }
+                    self.wa[i] = acc;
+                }
+                // v_λ = E⁻¹ (f_x − Cᵀ v_G − P v_x)
+                for i in 0..nx {
+                    self.wb[i] = r[b1.kidx[nu1 + i]];
+                }
+                for (a, &ki) in b1.kidx[b1.nr..].iter().enumerate() {
+                    let vg = r[ki];
+                    if vg != 0.0 {
+                        for (x, &c) in self.wb[..nx].iter_mut().zip(&cs[a * nx..(a + 1) * nx]) {
+                            *x -= c * vg;
+                        }
+                    }
+                }
+                let wa = &self.wa[..nx];
+                for i in 0..nx {
+                    let row = &ps[i * nx..(i + 1) * nx];
+                    self.wb[i] = (self.wb[i] - super::dot2(row, wa)) * ei[i];
+                }
+                for i in 0..nx {
+                    r[b1.kidx[nu1 + i]] = self.wa[i];
+                    r[b.lam[i]] = self.wb[i];
+                }
+            }
+        }
+    }
+}
