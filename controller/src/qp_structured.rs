@@ -291,12 +291,8 @@ struct BlockLdl {
     ric: Option<riccati::Plan>,
     /// Whether the last factorisation is the Riccati one.
     ric_active: bool,
-    /// Dynamic regularisations of the leaves in the last factorisation.
-    n_dyn_leaves: usize,
     /// Factorisations that fell back from the Riccati to the generic path.
     ric_fallbacks: u64,
-    /// The global block before the Riccati factorisation (restored on a fallback).
-    gsave: Vec<f64>,
 }
 
 impl BlockLdl {
@@ -442,13 +438,10 @@ impl BlockLdl {
         }
     }
 
-    /// Factorises the assembled matrix in `m` (overwritten).
-    /// `w`, `a`: the barrier weights and the scaled A (for the closed-form
-    /// slacks of the Riccati path); `def`: the deferred pairs, added before a
-    /// generic factorisation.
-    fn factor(&mut self, w: &[f64], a: &[f64], def: &PairGroups) {
+    /// Scalar pivots of the leaves, and their Schur complements on the blocks
+    /// (the first step of both factorisations; resets the regularisation count).
+    fn eliminate_leaves(&mut self) {
         self.n_dyn = 0;
-        // scalar pivots of the leaves, and their Schur complements on the blocks
         for l in 0..self.lptr.len() - 1 {
             let mut p = self.m[self.ld_off + l];
             if p <= DYN_EPS {
@@ -469,50 +462,35 @@ impl BlockLdl {
                 self.m[dst as usize] -= p * la * lb;
             }
         }
-        let nb = self.nb;
-        let ng = self.bsize(nb);
-        let gd = self.doff[nb];
-        self.ric_active = false;
-        self.n_dyn_leaves = self.n_dyn;
-        if let Some(mut plan) = self.ric.take() {
-            self.gsave.copy_from_slice(&self.m[gd..gd + ng * ng]);
-            self.ric_active = plan.factor(self, w, a);
-            self.ric = Some(plan);
-            if self.ric_active {
-                self.factor_global();
-                let g0 = self.boff[nb];
-                self.ric_active = self.dinv[g0..g0 + ng].iter().all(|v| v.is_finite())
-                    && self.m[gd..gd + ng * ng].iter().all(|v| v.is_finite());
-            }
-            if !self.ric_active {
-                self.fallback(w, def);
-            }
-        } else {
-            def.add_to(&mut self.m, w);
-            self.factor_generic(false);
-        }
     }
 
-    /// Replaces a Riccati factorisation by the generic one (the deferred pairs
-    /// join the KKT storage).
-    fn fallback(&mut self, w: &[f64], def: &PairGroups) {
-        self.ric_fallbacks += 1;
-        def.add_to(&mut self.m, w);
-        self.factor_generic(true);
+    /// The Riccati factorisation of the storage as assembled for it (only the
+    /// entries it reads, without the closed-form slacks' rows); `w`, `a`: the
+    /// barrier weights and the scaled A. Returns `false` (and leaves the storage
+    /// unusable) when the recursion fails its tests: the caller re-assembles and
+    /// takes [`BlockLdl::factor_generic`].
+    fn factor_riccati(&mut self, w: &[f64], a: &[f64]) -> bool {
+        self.ric_active = false;
+        let Some(mut plan) = self.ric.take() else {
+            return false;
+        };
+        self.eliminate_leaves();
+        let ok = plan.factor(self, w, a);
+        self.ric = Some(plan);
+        if !ok {
+            return false;
+        }
+        self.factor_global();
+        let (g0, gd, ng) = (self.boff[self.nb], self.doff[self.nb], self.bsize(self.nb));
+        self.ric_active = self.dinv[g0..g0 + ng].iter().all(|v| v.is_finite())
+            && self.m[gd..gd + ng * ng].iter().all(|v| v.is_finite());
+        self.ric_active
     }
 
-    /// The generic factorisation of the stage and global blocks (leaves done):
-    /// also the fallback of a Riccati factorisation, whose only write to the
-    /// assembled storage, the global block, is undone first.
-    fn factor_generic(&mut self, undo: bool) {
-        let nb = self.nb;
-        let ng = self.bsize(nb);
-        let gd = self.doff[nb];
-        if undo {
-            self.m[gd..gd + ng * ng].copy_from_slice(&self.gsave);
-        }
-        self.n_dyn = self.n_dyn_leaves;
+    /// The generic factorisation of the fully assembled matrix in `m` (overwritten).
+    fn factor_generic(&mut self) {
         self.ric_active = false;
+        self.eliminate_leaves();
         self.factor_blocks();
         self.factor_global();
     }
@@ -874,6 +852,8 @@ pub struct StructuredQp {
     /// The rows of the slacks that the Riccati path eliminates in closed form:
     /// added to the KKT storage only for the generic factorisation.
     pairs_def: PairGroups,
+    /// Runs (start, length) of the KKT storage that the Riccati assembly copies.
+    ric_copy: Vec<(usize, usize)>,
     // iterates
     z: Vec<f64>,
     y: Vec<f64>,
@@ -1458,12 +1438,27 @@ impl StructuredQp {
             lsch,
             ric: None,
             ric_active: false,
-            n_dyn_leaves: 0,
             ric_fallbacks: 0,
-            gsave: vec![0.0; ng * ng],
         };
         if opt.riccati {
             ldl.ric = riccati::Plan::detect(&ldl, &pat, &slacks);
+        }
+        // what the Riccati assembly copies from `base`, as contiguous runs
+        let mut ric_copy: Vec<(usize, usize)> = Vec::new();
+        if let Some(plan) = &ldl.ric {
+            let mut locs = plan.locations();
+            let gd = ldl.doff[nb];
+            locs.extend(gd..gd + ng * ng);
+            locs.extend(ld_off..total);
+            locs.extend(ldl.lsch.iter().map(|&(d, _, _)| d as usize));
+            locs.sort_unstable();
+            locs.dedup();
+            for l in locs {
+                match ric_copy.last_mut() {
+                    Some((a, len)) if *a + *len == l => *len += 1,
+                    _ => ric_copy.push((l, 1)),
+                }
+            }
         }
         if ldl.ric.is_some() {
             for sl in &slacks {
@@ -1525,6 +1520,7 @@ impl StructuredQp {
             eq_dest,
             pairs: PairGroups::new(&pairs_main),
             pairs_def: PairGroups::new(&pairs_def),
+            ric_copy,
             z: vec![0.0; n],
             y: vec![0.0; me],
             lam: vec![0.0; mi],
@@ -1769,8 +1765,28 @@ impl StructuredQp {
         }
     }
 
-    /// Assembles and factorises the reduced KKT matrix for the current W.
+    /// Assembles and factorises the reduced KKT matrix for the current W: by the
+    /// Riccati path when it applies (copying from `base` only the entries it
+    /// reads, `ric_copy`), else, or when the recursion fails its tests, by the
+    /// generic path on the full matrix.
     fn assemble_factor(&mut self) {
+        if self.ldl.ric.is_some() {
+            let m = &mut self.ldl.m;
+            for &(a, len) in &self.ric_copy {
+                m[a..a + len].copy_from_slice(&self.base[a..a + len]);
+            }
+            self.pairs.add_to(m, &self.w);
+            if self.ldl.factor_riccati(&self.w, &self.a_nzval) {
+                return;
+            }
+            self.ldl.ric_fallbacks += 1;
+        }
+        self.assemble_full();
+        self.ldl.factor_generic();
+    }
+
+    /// The full reduced KKT matrix for the current W in the storage (all rows).
+    fn assemble_full(&mut self) {
         let m = &mut self.ldl.m;
         // Only the lower triangles of the diagonal blocks are ever read: copy
         // those column by column, and E and G (stored after them) in one go.
@@ -1785,7 +1801,7 @@ impl StructuredQp {
         }
         m[ldl.tail..].copy_from_slice(&self.base[ldl.tail..]);
         self.pairs.add_to(m, &self.w);
-        self.ldl.factor(&self.w, &self.a_nzval, &self.pairs_def);
+        self.pairs_def.add_to(m, &self.w);
     }
 
     /// Unregularised reduced KKT times (vz, vy) into (oz, oy); uses `tm`.
@@ -1820,7 +1836,9 @@ impl StructuredQp {
         if self.ldl.ric_active && !self.kv.iter().all(|v| v.is_finite()) {
             // a Riccati factorisation that overflows in the solve: redo this
             // iteration's factorisation generically and solve again
-            self.ldl.fallback(&self.w, &self.pairs_def);
+            self.ldl.ric_fallbacks += 1;
+            self.assemble_full();
+            self.ldl.factor_generic();
             for v in 0..n {
                 self.kv[self.kpos[v]] = self.rhs_z[v];
             }

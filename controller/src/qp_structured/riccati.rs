@@ -391,6 +391,20 @@ impl Plan {
         })
     }
 
+    /// Every location of the KKT storage that [`Plan::factor`] and [`Plan::solve`]
+    /// read (the assembly for this path copies only these, the global block and
+    /// the leaves' entries).
+    pub(super) fn locations(&self) -> Vec<usize> {
+        let mut v = Vec::new();
+        for b in &self.blocks {
+            v.extend(b.gath.iter().map(|&(_, l)| l as usize));
+            v.extend(b.fent.iter().map(|&(_, _, l)| l as usize));
+            v.extend_from_slice(&b.eloc);
+            v.extend(b.sl.iter().map(|s| s.vloc));
+        }
+        v
+    }
+
     /// Factorises the core of `ldl` (leaves already eliminated into `ldl.m`);
     /// adds the globals' Schur complement to the global block (not factorised
     /// here). Returns `false` when a P_k fails the cancellation test: the caller
