@@ -843,6 +843,11 @@ pub struct StructuredQp {
     ldl_shape: BlockShape,
     /// Destination of each nonzero of P in the KKT storage.
     p_dest: Vec<u32>,
+    /// Whether no two nonzeros of P share a destination (then an update that
+    /// keeps D and E rewrites only P's entries of `base`).
+    p_dest_unique: bool,
+    /// The rest of `base` (regularisation, A_E) at each of P's destinations.
+    base_fix: Vec<f64>,
     /// Destination and value of the static regularisation.
     reg_dest: Vec<(u32, f64)>,
     /// (dest, nz) for the equality entries of A (added to `base` when A changes).
@@ -1265,6 +1270,11 @@ impl StructuredQp {
                 p_dest[t] = dest(kpos[data.p.rowval[t]], kpos[j]) as u32;
             }
         }
+        let p_dest_unique = {
+            let mut d = p_dest.clone();
+            d.sort_unstable();
+            d.windows(2).all(|w| w[0] != w[1])
+        };
         let reg_dest: Vec<(u32, f64)> = (0..n + me)
             .map(|kp| {
                 let r = if primal[kp] { STATIC_REG } else { -STATIC_REG };
@@ -1515,6 +1525,8 @@ impl StructuredQp {
             ldl,
             base,
             ldl_shape,
+            p_dest_unique,
+            base_fix: vec![0.0; p_dest.len()],
             p_dest,
             reg_dest,
             eq_dest,
@@ -1624,7 +1636,8 @@ impl StructuredQp {
     /// the warm-start point is kept unscaled.
     fn rescale(&mut self) {
         let n = self.n;
-        if !(self.scaled && self.scaling_holds()) {
+        let full = !(self.scaled && self.scaling_holds());
+        if full {
             self.dsc.fill(1.0);
             self.esc.fill(1.0);
             for _ in 0..RUIZ_ITERS {
@@ -1676,16 +1689,28 @@ impl StructuredQp {
         for (bi, (&b0, &e)) in self.b.iter_mut().zip(self.b_orig.iter().zip(&self.esc)) {
             *bi = b0 * e;
         }
-        self.base.fill(0.0);
-        for (t, &d) in self.p_dest.iter().enumerate() {
-            self.base[d as usize] += self.p_nzval[t];
-        }
-        for &(d, r) in &self.reg_dest {
-            self.base[d as usize] += r;
-        }
-        // A_E is constant within a solve: its entries live in the base matrix.
-        for &(d, t) in &self.eq_dest {
-            self.base[d as usize] += self.a_nzval[t as usize];
+        if full || !self.p_dest_unique {
+            self.base.fill(0.0);
+            for &(d, r) in &self.reg_dest {
+                self.base[d as usize] += r;
+            }
+            // A_E is constant within a solve: its entries live in the base matrix.
+            for &(d, t) in &self.eq_dest {
+                self.base[d as usize] += self.a_nzval[t as usize];
+            }
+            for (f, &d) in self.base_fix.iter_mut().zip(&self.p_dest) {
+                *f = self.base[d as usize];
+            }
+            for (t, &d) in self.p_dest.iter().enumerate() {
+                self.base[d as usize] += self.p_nzval[t];
+            }
+        } else {
+            // D and E kept: only the cost scale c moved, which touches P's entries
+            // alone (the regularisation and A_E at the same places are kept in
+            // `base_fix`), so the 0.5 MB constant matrix is not rebuilt.
+            for ((&d, &f), &p) in self.p_dest.iter().zip(&self.base_fix).zip(&self.p_nzval) {
+                self.base[d as usize] = f + p;
+            }
         }
         self.pairs.refresh(&self.a_nzval);
         self.pairs_def.refresh(&self.a_nzval);
@@ -2571,6 +2596,37 @@ mod tests {
             let qps = record_qps(&s, 24, n_obs, 4);
             check_against_clarabel(&qps, &format!("uav obs{n_obs}"));
         }
+    }
+
+    /// An update that keeps the equilibration rewrites only P's entries of the
+    /// constant matrix; it must equal the full rebuild with the same D and E.
+    #[test]
+    fn cheap_base_update_equals_rebuild() {
+        let s = scenario("uav_cluttered.toml");
+        let qps = record_qps(&s, 12, 2, 1);
+        let mut st = StructuredQp::new(&qps[0], StructuredOptions::default()).unwrap();
+        assert!(st.p_dest_unique);
+        let mut cheap = 0;
+        for qp in &qps[1..] {
+            let (d0, e0) = (st.dsc.clone(), st.esc.clone());
+            st.update(qp).unwrap();
+            if st.dsc != d0 || st.esc != e0 {
+                continue; // a full equilibration: nothing cheap to check
+            }
+            cheap += 1;
+            let mut full = st.clone();
+            full.p_dest_unique = false;
+            full.rescale();
+            assert_eq!(full.dsc, st.dsc);
+            let scale = inf_norm(&full.base).max(1.0);
+            let diff = full
+                .base
+                .iter()
+                .zip(&st.base)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(diff <= 1e-14 * scale, "base differs by {diff:e}");
+        }
+        assert!(cheap >= 5, "only {cheap} updates kept the equilibration");
     }
 
     /// The Riccati factorisation against the second formulation, the generic block
