@@ -114,7 +114,8 @@
 //!   input u_a of the current artificial point ([`Status::SafeStop`]).
 //!   Non-finite solver output is rejected.
 //! * **QP backend** behind [`qp::QpSolver`], variables ordered stage by stage
-//!   ([`qp::Layout`]): `structured` (default; block-tridiagonal-arrow LDLᵀ,
+//!   ([`qp::Layout`]): `structured` (default; a Riccati recursion over the
+//!   stage blocks with a block-tridiagonal-arrow LDLᵀ as its fallback,
 //!   Ruiz-equilibrated, warm-started, zero allocations per solve) or
 //!   `clarabel` (the reference).
 

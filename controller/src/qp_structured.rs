@@ -74,9 +74,9 @@
 //! structure the recursion does not cover (an equality row other than the
 //! dynamics inside a stage, whose multiplier it would eliminate before the
 //! states), and as the second formulation of the
-//! tests (`riccati_kkt_solve_equals_generic`). Measured on the UAV flight:
-//! 486 → 453 µs per IPM iteration (whole-step time over IPM iterations), the
-//! take-off window 410 → 372 µs.
+//! tests (`riccati_kkt_solve_equals_generic`). Measured (callgrind, the UAV
+//! take-off window of a recorded flight): 7.7 → 6.6 M instructions per
+//! interior-point iteration, whole step included; ball-on-plate unchanged.
 //!
 //! # Termination, deadline, infeasibility
 //! * Converged when the primal residual of every row is below `tol` relative to
