@@ -15,7 +15,8 @@ use crate::qp_structured::{StructuredOptions, StructuredQp};
 /// Margin by which every linearised avoidance row must be inactive at a QP
 /// solution for the one-QP optimality certificate of [`Controller::step`].
 ///
-/// The certificate: let z* solve the QP built at the current plan, with every
+/// The certificate: let z* solve the QP built at the current plan (to its
+/// tolerance: status [`QpStatus::Solved`]), with every
 /// avoidance row strictly inactive at z* ([`Problem::penalty_inactive`]), the
 /// true penalty of eq. (15) zero at z* and no soft constraint violated. The
 /// QP's convexified penalty h̃ ≥ 0 is then identically zero near z*, so z*
@@ -207,16 +208,8 @@ impl Controller {
             // Solved one decade tighter than Clarabel's tolerance so that both
             // agree to 1e-6 relative in objective (see qp_structured tests).
             QpBackend::Structured => Box::new(
-                StructuredQp::new(
-                    &pb.qp,
-                    StructuredOptions {
-                        tol: sc.qp_tol,
-                        max_iter: sc.qp_max_iter.max(60),
-                        warm_start: sc.qp_warm_start,
-                        riccati: true,
-                    },
-                )
-                .map_err(|e| DesignError::Qp(e.to_string()))?,
+                StructuredQp::new(&pb.qp, StructuredOptions::from_config(sc))
+                    .map_err(|e| DesignError::Qp(e.to_string()))?,
             ),
         };
         Ok(Self::with_solver(pb, solver, sc.max_sqp_iters, sc.sqp_tol))
@@ -597,10 +590,15 @@ impl Controller {
                     let small = dec <= self.sqp_tol * v_cur.total().abs().max(1e-12);
                     v_cur = v;
                     improved = true;
+                    // The certificate needs the QP solved to its tolerance: an
+                    // `AlmostSolved` QP (stalled above it, at a merit up to 1e-5 of a
+                    // cost whose constant dwarfs V_N near a set point) was measured to
+                    // certify plans 3e-4 above the optimum.
                     if alpha == 1.0
                         && res.status.converged()
                         && (small
-                            || (v.avoid == 0.0
+                            || (res.status == QpStatus::Solved
+                                && v.avoid == 0.0
                                 && !v.slack_active
                                 && self
                                     .pb

@@ -129,6 +129,19 @@ impl Default for StructuredOptions {
     }
 }
 
+impl StructuredOptions {
+    /// The settings a scenario's `controller.solver` asks for (at least 60
+    /// interior-point iterations; the Riccati path on).
+    pub fn from_config(sc: &common::scenario::SolverConfig) -> StructuredOptions {
+        StructuredOptions {
+            tol: sc.qp_tol,
+            max_iter: sc.qp_max_iter.max(60),
+            warm_start: sc.qp_warm_start,
+            riccati: true,
+        }
+    }
+}
+
 const STATIC_REG: f64 = 1e-11;
 const DYN_EPS: f64 = 1e-13;
 const DYN_DELTA: f64 = 1e-7;

@@ -98,3 +98,69 @@ fn certified_ball_plate_steps_are_optimal() {
     check("ball_plate_t1.toml", 40, 0, shipped_qp_tol(), 1e-4);
     check("ball_plate_t1.toml", 40, 0, 1e-10, 1e-7);
 }
+
+/// A backend that reports every solved QP as only `AlmostSolved` (stalled above
+/// its tolerance), with the same solution.
+struct AlmostOnly(Box<dyn controller::qp::QpSolver>);
+
+impl controller::qp::QpSolver for AlmostOnly {
+    fn name(&self) -> &'static str {
+        "almost-only"
+    }
+    fn update(&mut self, data: &controller::qp::QpData) -> Result<(), controller::qp::QpError> {
+        self.0.update(data)
+    }
+    fn solve(&mut self, deadline: Option<std::time::Instant>) -> controller::qp::QpOutcome {
+        let mut r = self.0.solve(deadline);
+        if r.status == controller::qp::QpStatus::Solved {
+            r.status = controller::qp::QpStatus::AlmostSolved;
+        }
+        r
+    }
+    fn solution(&self) -> &[f64] {
+        self.0.solution()
+    }
+    fn warm_start_next(&mut self, enable: bool) {
+        self.0.warm_start_next(enable);
+    }
+}
+
+/// The certificate rests on a QP solved to its tolerance: with every QP only
+/// `AlmostSolved`, a step ends after one QP only through the SQP's own decrease
+/// test, never through the certificate, so (on the ball-on-plate, where most
+/// steps are certified) far fewer steps take one QP, and the plans stay those of
+/// the real backend.
+#[test]
+fn almost_solved_qps_do_not_certify() {
+    use controller::problem::Problem;
+    use controller::qp_structured::{StructuredOptions, StructuredQp};
+    let s = scenario("ball_plate_t1.toml");
+    let sc = &s.controller.solver;
+    let mut real = Controller::from_scenario(&s).expect("controller");
+    let pb = Problem::new(controller::design::Design::from_scenario(&s).unwrap(), &s);
+    let inner = StructuredQp::new(&pb.qp, StructuredOptions::from_config(sc)).unwrap();
+    let mut almost = Controller::with_solver(
+        pb,
+        Box::new(AlmostOnly(Box::new(inner))),
+        sc.max_sqp_iters,
+        sc.sqp_tol,
+    );
+    let target = s.controller.target.clone();
+    let d = real.design().clone();
+    let budget = Duration::from_secs(5);
+    let mut x = s.plant.x0.clone();
+    let (mut one_real, mut one_almost) = (0, 0);
+    for k in 0..30 {
+        let a = real.step(&x, &[], &target, budget).clone();
+        let b = almost.step(&x, &[], &target, budget).clone();
+        one_real += usize::from(a.sqp_iters == 1);
+        one_almost += usize::from(b.sqp_iters == 1);
+        let rel = (a.cost - b.cost).abs() / a.cost.abs().max(1.0);
+        assert!(rel <= 1e-4, "step {k}: V_N {} vs {}", a.cost, b.cost);
+        x = d.predict(&x, &a.u);
+    }
+    assert!(
+        one_almost * 2 <= one_real,
+        "one-QP steps: {one_almost} with AlmostSolved QPs vs {one_real}"
+    );
+}
