@@ -70,13 +70,14 @@
 //! only the inputs are then factorised densely; the L1-priced state-bound
 //! slack is eliminated in closed form, in a form without cancellation. The
 //! generic block LDLᵀ above stays as the fallback of any iteration whose
-//! recursion fails its cancellation test or overflows, as the path for any
+//! recursion fails its cancellation test or overflows (and of the rest of that
+//! QP's iterations), as the path for any
 //! structure the recursion does not cover (an equality row other than the
 //! dynamics inside a stage, whose multiplier it would eliminate before the
 //! states), and as the second formulation of the
 //! tests (`riccati_kkt_solve_equals_generic`). Measured (callgrind, the UAV
 //! take-off window of a recorded flight): 7.7 → 6.6 M instructions per
-//! interior-point iteration, whole step included; ball-on-plate unchanged.
+//! interior-point iteration, whole step included; ball-on-plate −5 % per step.
 //!
 //! # Termination, deadline, infeasibility
 //! * Converged when the primal residual of every row is below `tol` relative to
@@ -872,6 +873,8 @@ pub struct StructuredQp {
     pairs_def: PairGroups,
     /// Runs (start, length) of the KKT storage that the Riccati assembly copies.
     ric_copy: Vec<(usize, usize)>,
+    /// The Riccati path failed earlier in this solve: the generic one is used.
+    ric_off: bool,
     // iterates
     z: Vec<f64>,
     y: Vec<f64>,
@@ -1546,6 +1549,7 @@ impl StructuredQp {
             pairs: PairGroups::new(&pairs_main),
             pairs_def: PairGroups::new(&pairs_def),
             ric_copy,
+            ric_off: false,
             z: vec![0.0; n],
             y: vec![0.0; me],
             lam: vec![0.0; mi],
@@ -1808,7 +1812,7 @@ impl StructuredQp {
     /// reads, `ric_copy`), else, or when the recursion fails its tests, by the
     /// generic path on the full matrix.
     fn assemble_factor(&mut self) {
-        if self.ldl.ric.is_some() {
+        if self.ldl.ric.is_some() && !self.ric_off {
             let m = &mut self.ldl.m;
             for &(a, len) in &self.ric_copy {
                 m[a..a + len].copy_from_slice(&self.base[a..a + len]);
@@ -1818,6 +1822,9 @@ impl StructuredQp {
                 return;
             }
             self.ldl.ric_fallbacks += 1;
+            // The weights that failed the recursion only grow in the remaining
+            // iterations: the rest of this solve takes the generic path at once.
+            self.ric_off = true;
         }
         self.assemble_full();
         self.ldl.factor_generic();
@@ -1875,6 +1882,7 @@ impl StructuredQp {
             // a Riccati factorisation that overflows in the solve: redo this
             // iteration's factorisation generically and solve again
             self.ldl.ric_fallbacks += 1;
+            self.ric_off = true;
             self.assemble_full();
             self.ldl.factor_generic();
             for v in 0..n {
@@ -2267,6 +2275,7 @@ impl QpSolver for StructuredQp {
     fn solve(&mut self, deadline: Option<Instant>) -> QpOutcome {
         let tol = self.opt.tol;
         self.ir_steps = 0;
+        self.ric_off = false;
         self.refine = true;
         if self.opt.warm_start && self.warm_next && self.has_point {
             self.warm_point();

@@ -46,8 +46,9 @@
 //! A P_k whose diagonal is not positive and finite, or that lost more than
 //! [`RIC_CANCEL`] of its size to the inputs' Schur update, and any non-finite
 //! entry, make [`Plan::factor`] return `false`; the caller then assembles the
-//! deferred rows and takes the generic factorisation for that iteration. A
-//! solve that overflows does the same.
+//! deferred rows and takes the generic factorisation, for that iteration and
+//! the rest of its QP (the weights only grow from there). A solve that
+//! overflows does the same.
 //!
 //! Per UAV stage the factorisation costs about 2 k multiply–adds instead of
 //! about 8 k for the dense 29-wide block, and the solve touches 20-wide instead
