@@ -529,7 +529,9 @@ pub struct Telemetry {
 impl Telemetry {
     /// Soft-constraint slack active.
     pub const FLAG_SLACK: u32 = 1;
-    /// The obstacle set used was stale.
+    /// The obstacle set used was stale: older than the state in lockstep, older
+    /// than the previous sample in realtime (the scan of the current state arrives
+    /// after the answer, so one sample of lag is the pipeline's own).
     pub const FLAG_STALE_OBSTACLES: u32 = 2;
     /// Some input data were rejected this step.
     pub const FLAG_REJECTED_DATA: u32 = 4;

@@ -38,7 +38,10 @@ pub struct Counters {
     pub rejected_obstacles: u64,
     /// Set-points rejected.
     pub rejected_setpoints: u64,
-    /// Steps that used a stale obstacle set.
+    /// Steps that used an obstacle set older than the pipeline's own lag: in
+    /// lockstep any set older than the state; in realtime a set older than the
+    /// previous sample (the lidar scans state k while the controller answers it,
+    /// so the scan of k − 1 is the freshest a realtime step can have).
     pub stale_steps: u64,
     /// Steps whose obstacle set did not arrive in time (lockstep).
     pub missing_obstacles: u64,
@@ -343,7 +346,8 @@ impl Runtime {
             match self.obstacles_seq {
                 Some(s) => {
                     self.last_stale = st.seq.saturating_sub(s);
-                    if self.last_stale > 0 {
+                    let lag = if self.mode == RunMode::Realtime { 1 } else { 0 };
+                    if self.last_stale > lag {
                         self.counters.stale_steps += 1;
                         flags |= Telemetry::FLAG_STALE_OBSTACLES;
                         if self.mode == RunMode::Lockstep {
@@ -595,15 +599,9 @@ mod tests {
         assert_eq!(&tel.target[..2], &[0.1, 0.2]);
     }
 
-    #[test]
-    fn bad_obstacles_rejected_and_staleness_leads_to_safe_stop() {
-        let s = scenario("uav_cluttered.toml", |t| {
-            t.replace("horizon = 50", "horizon = 10").replace(
-                "[controller.avoidance]",
-                "obstacle_staleness_limit = 3\n\n[controller.avoidance]",
-            )
-        });
-        let mut rt = Runtime::new(&s).unwrap();
+    /// A runtime (5 s budget) that has received one valid set, seq 0: one sphere.
+    fn runtime_with_one_sphere(s: &Scenario) -> (Runtime, ObstacleSet) {
+        let mut rt = Runtime::new(s).unwrap();
         rt.set_budget(Duration::from_secs(5));
         let mut set = ObstacleSet {
             seq: 0,
@@ -612,6 +610,49 @@ mod tests {
         };
         set.items[0] = Obstacle::sphere([-15.0, -12.0, 1.0], 2.0);
         assert!(rt.on_obstacles(&set, NOW));
+        (rt, set)
+    }
+
+    /// In realtime the scan of the previous sample is the freshest a step can have:
+    /// it is not counted (nor flagged) as stale; older sets are. In lockstep any
+    /// set older than the state is.
+    #[test]
+    fn staleness_counts_beyond_the_pipeline_lag() {
+        for (mode, expect) in [
+            ("realtime", [false, false, true, true]),
+            ("lockstep", [false, true, true, true]),
+        ] {
+            let s = scenario("uav_cluttered.toml", |t| {
+                t.replace("horizon = 50", "horizon = 10")
+                    .replace("budget_ms = 40.0", "budget_ms = 6.0")
+                    .replace("mode = \"lockstep\"", &format!("mode = \"{mode}\""))
+            });
+            let (mut rt, _) = runtime_with_one_sphere(&s);
+            let x0 = s.plant.x0.clone();
+            for (k, &stale) in expect.iter().enumerate() {
+                match rt.on_state(&state(k as u64, &x0, 0.01, NOW), NOW) {
+                    Some(Answer::Fresh(_, tel)) => assert_eq!(
+                        tel.flags & Telemetry::FLAG_STALE_OBSTACLES != 0,
+                        stale,
+                        "{mode}, set 0 at state {k}"
+                    ),
+                    other => panic!("{other:?}"),
+                }
+            }
+            let n = expect.iter().filter(|s| **s).count() as u64;
+            assert_eq!(rt.counters().stale_steps, n, "{mode}");
+        }
+    }
+
+    #[test]
+    fn bad_obstacles_rejected_and_staleness_leads_to_safe_stop() {
+        let s = scenario("uav_cluttered.toml", |t| {
+            t.replace("horizon = 50", "horizon = 10").replace(
+                "[controller.avoidance]",
+                "obstacle_staleness_limit = 3\n\n[controller.avoidance]",
+            )
+        });
+        let (mut rt, set) = runtime_with_one_sphere(&s);
         let mut bad = set;
         bad.seq = 1;
         bad.items[0].radius = -1.0;
