@@ -76,8 +76,8 @@
 //! dynamics inside a stage, whose multiplier it would eliminate before the
 //! states), and as the second formulation of the
 //! tests (`riccati_kkt_solve_equals_generic`). Measured (callgrind, the UAV
-//! take-off window of a recorded flight): 7.7 → 6.6 M instructions per
-//! interior-point iteration, whole step included; ball-on-plate −5 % per step.
+//! take-off window of a recorded flight): 7.7 → 6.5 M instructions per
+//! interior-point iteration, whole step included; ball-on-plate −7 % per step.
 //!
 //! # Termination, deadline, infeasibility
 //! * Converged when the primal residual of every row is below `tol` relative to
@@ -305,7 +305,8 @@ struct BlockLdl {
     ric: Option<riccati::Plan>,
     /// Whether the last factorisation is the Riccati one.
     ric_active: bool,
-    /// Factorisations that fell back from the Riccati to the generic path.
+    /// Factorisations that fell back from the Riccati to the generic path (since
+    /// construction; in the trace of every QP).
     ric_fallbacks: u64,
 }
 
@@ -1721,6 +1722,9 @@ impl StructuredQp {
             for (t, &d) in self.p_dest.iter().enumerate() {
                 self.base[d as usize] += self.p_nzval[t];
             }
+            if let Some(plan) = &mut self.ldl.ric {
+                plan.refresh_dynamics(&self.base);
+            }
         } else {
             // D and E kept: only the cost scale c moved, which touches P's entries
             // alone (the regularisation and A_E at the same places are kept in
@@ -1818,16 +1822,34 @@ impl StructuredQp {
                 m[a..a + len].copy_from_slice(&self.base[a..a + len]);
             }
             self.pairs.add_to(m, &self.w);
-            if self.ldl.factor_riccati(&self.w, &self.a_nzval) {
-                return;
+            if !self.ldl.factor_riccati(&self.w, &self.a_nzval) {
+                self.riccati_failed();
             }
-            self.ldl.ric_fallbacks += 1;
-            // The weights that failed the recursion only grow in the remaining
-            // iterations: the rest of this solve takes the generic path at once.
-            self.ric_off = true;
+            return;
         }
         self.assemble_full();
         self.ldl.factor_generic();
+    }
+
+    /// Replaces a failed Riccati factorisation (its tests, or an overflow in the
+    /// solve) by the generic one on the fully assembled matrix. The weights that
+    /// failed the recursion only grow in the remaining iterations, so the rest of
+    /// this solve takes the generic path at once.
+    fn riccati_failed(&mut self) {
+        self.ldl.ric_fallbacks += 1;
+        self.ric_off = true;
+        self.assemble_full();
+        self.ldl.factor_generic();
+    }
+
+    /// The KKT right-hand side (rhs_z, rhs_y) into `kv`, in KKT order.
+    fn load_rhs(&mut self) {
+        for v in 0..self.n {
+            self.kv[self.kpos[v]] = self.rhs_z[v];
+        }
+        for r in 0..self.me {
+            self.kv[self.kpos[self.n + r]] = self.rhs_y[r];
+        }
     }
 
     /// The full reduced KKT matrix for the current W in the storage (all rows).
@@ -1871,26 +1893,12 @@ impl StructuredQp {
     /// Solves K [dz; dy] = [rhs_z; rhs_y] with refinement.
     fn kkt_solve(&mut self) {
         let (n, me) = (self.n, self.me);
-        for v in 0..n {
-            self.kv[self.kpos[v]] = self.rhs_z[v];
-        }
-        for r in 0..me {
-            self.kv[self.kpos[n + r]] = self.rhs_y[r];
-        }
+        self.load_rhs();
         self.ldl.solve(&mut self.kv);
         if self.ldl.ric_active && !self.kv.iter().all(|v| v.is_finite()) {
-            // a Riccati factorisation that overflows in the solve: redo this
-            // iteration's factorisation generically and solve again
-            self.ldl.ric_fallbacks += 1;
-            self.ric_off = true;
-            self.assemble_full();
-            self.ldl.factor_generic();
-            for v in 0..n {
-                self.kv[self.kpos[v]] = self.rhs_z[v];
-            }
-            for r in 0..me {
-                self.kv[self.kpos[n + r]] = self.rhs_y[r];
-            }
+            // a Riccati factorisation that overflows in the solve
+            self.riccati_failed();
+            self.load_rhs();
             self.ldl.solve(&mut self.kv);
         }
         for v in 0..n {
@@ -2461,7 +2469,13 @@ impl QpSolver for StructuredQp {
             self.wl[i] = e * self.lam[i] * ic;
             self.ws[i] = self.s[i] / e;
         }
-        tracing::trace!(?status, iters, refinements = self.ir_steps, "structured QP");
+        tracing::trace!(
+            ?status,
+            iters,
+            refinements = self.ir_steps,
+            riccati_fallbacks = self.ldl.ric_fallbacks,
+            "structured QP"
+        );
         QpOutcome {
             status,
             iterations: iters,
@@ -2652,9 +2666,9 @@ mod tests {
     }
 
     /// The Riccati factorisation against the second formulation, the generic block
-    /// LDLᵀ: the same KKT systems (recorded closed-loop QPs, random barrier
-    /// weights over twelve decades, random right-hand sides) must give the same
-    /// Newton directions, and these must satisfy the unregularised system.
+    /// LDLᵀ: on the same KKT systems (recorded closed-loop QPs, random barrier
+    /// weights over 12 and 20 decades, random right-hand sides) the Riccati
+    /// direction must satisfy the unregularised system as well as the generic one.
     #[test]
     fn riccati_kkt_solve_equals_generic() {
         let mut state = 0x2545_f491_4f6c_dd1du64;

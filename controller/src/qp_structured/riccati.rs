@@ -175,6 +175,38 @@ pub(super) struct Plan {
     sgrp: Vec<(usize, f64)>,
 }
 
+/// The stored pair (x_{k+1}, λ_k) of block k, as the solve reads it.
+struct PairView<'a> {
+    /// Number of pairs, inputs of block k+1.
+    nx: usize,
+    nu1: usize,
+    /// P (nx × nx), C (na × nx), 1 / e, F' (nonzeros of block k).
+    ps: &'a [f64],
+    cs: &'a [f64],
+    ei: &'a [f64],
+    fv: &'a [f64],
+}
+
+impl<'a> PairView<'a> {
+    fn new(
+        blocks: &[Blk],
+        k: usize,
+        (pf, cf, ei, fv): (&'a [f64], &'a [f64], &'a [f64], &'a [f64]),
+    ) -> PairView<'a> {
+        let (b, b1) = (&blocks[k], &blocks[k + 1]);
+        let nx = b.lam.len();
+        let na = b1.nt - b1.nr;
+        PairView {
+            nx,
+            nu1: b1.nu,
+            ps: &pf[b.pfoff..b.pfoff + nx * nx],
+            cs: &cf[b.cfoff..b.cfoff + nx * na],
+            ei: &ei[b.eioff..b.eioff + nx],
+            fv: &fv[b.foff..b.foff + b.fent.len()],
+        }
+    }
+}
+
 impl Plan {
     /// The plan, if the assembled pattern `pat` (over the KKT storage of `ldl`)
     /// has the pair structure; `None` keeps the generic factorisation.
@@ -392,24 +424,38 @@ impl Plan {
         })
     }
 
-    /// Every location of the KKT storage that [`Plan::factor`] and [`Plan::solve`]
-    /// read (the assembly for this path copies only these, the global block and
-    /// the leaves' entries).
+    /// Every location of the KKT storage that [`Plan::factor`] reads (the
+    /// assembly for this path copies only these, the global block and the
+    /// leaves' entries; E and F come from [`Plan::refresh_dynamics`]).
     pub(super) fn locations(&self) -> Vec<usize> {
         let mut v = Vec::new();
         for b in &self.blocks {
             v.extend(b.gath.iter().map(|&(_, l)| l as usize));
-            v.extend(b.fent.iter().map(|&(_, _, l)| l as usize));
-            v.extend_from_slice(&b.eloc);
             v.extend(b.sl.iter().map(|s| s.vloc));
         }
         v
     }
 
+    /// 1 / e and F' = E⁻¹F of every pair from the constant KKT matrix `base`:
+    /// they are scaled A_E entries, which change only with the equilibration, so
+    /// they are computed when it changes, not in every factorisation.
+    pub(super) fn refresh_dynamics(&mut self, base: &[f64]) {
+        for b in &self.blocks {
+            let ei = &mut self.ei[b.eioff..b.eioff + b.lam.len()];
+            for (e, &l) in ei.iter_mut().zip(&b.eloc) {
+                *e = 1.0 / base[l];
+            }
+            let fv = &mut self.fv[b.foff..b.foff + b.fent.len()];
+            for (f, &(i, _, l)) in fv.iter_mut().zip(&b.fent) {
+                *f = base[l as usize] * ei[i as usize];
+            }
+        }
+    }
+
     /// Factorises the core of `ldl` (leaves already eliminated into `ldl.m`);
     /// adds the globals' Schur complement to the global block (not factorised
-    /// here). Returns `false` when a P_k fails the cancellation test: the caller
-    /// then restores the global block and takes the generic factorisation.
+    /// here). Returns `false` when a P_k fails the tests of the module docs: the
+    /// caller then re-assembles the full matrix for the generic factorisation.
     pub(super) fn factor(&mut self, ldl: &mut BlockLdl, w: &[f64], a: &[f64]) -> bool {
         let nb = ldl.nb;
         let ng = ldl.bsize(nb);
@@ -446,14 +492,7 @@ impl Plan {
                         cs[a * nx + i] = c;
                     }
                 }
-                let ei = &mut self.ei[b.eioff..b.eioff + nx];
-                for (e, &l) in ei.iter_mut().zip(&b.eloc) {
-                    *e = 1.0 / ldl.m[l];
-                }
-                let fv = &mut self.fv[b.foff..b.foff + b.fent.len()];
-                for (f, &(i, _, l)) in fv.iter_mut().zip(&b.fent) {
-                    *f = ldl.m[l as usize] * ei[i as usize];
-                }
+                let fv = &self.fv[b.foff..b.foff + b.fent.len()];
                 // Q = P F' column by column (contiguous), then row-major
                 let qc = &mut self.qc[..nx * nr];
                 qc.fill(0.0);
@@ -640,16 +679,11 @@ impl Plan {
         for k in (0..nb).rev() {
             let b = &self.blocks[k];
             let (nt, nu) = (b.nt, b.nu);
-            let fv = &self.fv[b.foff..b.foff + b.fent.len()];
             if k + 1 < nb {
                 let b1 = &self.blocks[k + 1];
-                let nx = b.lam.len();
-                let nu1 = b1.nu;
-                let na = b1.nt - b1.nr;
-                let ps = &self.pf[b.pfoff..b.pfoff + nx * nx];
-                let cs = &self.cf[b.cfoff..b.cfoff + nx * na];
+                let pv = PairView::new(&self.blocks, k, (&self.pf, &self.cf, &self.ei, &self.fv));
+                let (nx, nu1, ps, cs, ei, fv) = (pv.nx, pv.nu1, pv.ps, pv.cs, pv.ei, pv.fv);
                 // w_a = E⁻¹ f_λ; wb = f_x − P w_a
-                let ei = &self.ei[b.eioff..b.eioff + nx];
                 for i in 0..nx {
                     self.wa[i] = r[b.lam[i]] * ei[i];
                 }
@@ -736,14 +770,9 @@ impl Plan {
             }
             if k + 1 < nb {
                 let b1 = &self.blocks[k + 1];
-                let nx = b.lam.len();
-                let nu1 = b1.nu;
-                let na = b1.nt - b1.nr;
-                let ps = &self.pf[b.pfoff..b.pfoff + nx * nx];
-                let cs = &self.cf[b.cfoff..b.cfoff + nx * na];
-                let fv = &self.fv[b.foff..b.foff + b.fent.len()];
+                let pv = PairView::new(&self.blocks, k, (&self.pf, &self.cf, &self.ei, &self.fv));
+                let (nx, nu1, ps, cs, ei, fv) = (pv.nx, pv.nu1, pv.ps, pv.cs, pv.ei, pv.fv);
                 // v_x = E⁻¹ (f_λ − F v_R) = f_λ / e − F' v_R
-                let ei = &self.ei[b.eioff..b.eioff + nx];
                 for i in 0..nx {
                     let (lo, hi) = (b.fptr[i], b.fptr[i + 1]);
                     let mut acc = r[b.lam[i]] * ei[i];
