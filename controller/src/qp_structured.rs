@@ -497,8 +497,8 @@ impl BlockLdl {
         }
         self.factor_global();
         let (g0, gd, ng) = (self.boff[self.nb], self.doff[self.nb], self.bsize(self.nb));
-        self.ric_active = self.dinv[g0..g0 + ng].iter().all(|v| v.is_finite())
-            && self.m[gd..gd + ng * ng].iter().all(|v| v.is_finite());
+        self.ric_active =
+            all_finite(&self.dinv[g0..g0 + ng]) && all_finite(&self.m[gd..gd + ng * ng]);
         self.ric_active
     }
 
@@ -1895,7 +1895,7 @@ impl StructuredQp {
         let (n, me) = (self.n, self.me);
         self.load_rhs();
         self.ldl.solve(&mut self.kv);
-        if self.ldl.ric_active && !self.kv.iter().all(|v| v.is_finite()) {
+        if self.ldl.ric_active && !all_finite(&self.kv) {
             // a Riccati factorisation that overflows in the solve
             self.riccati_failed();
             self.load_rhs();
@@ -2256,8 +2256,34 @@ fn dual_scale(q: &[f64], pz: &[f64], aty: &[f64]) -> f64 {
     1.0 + inf_norm(q).max(inf_norm(pz)).max(inf_norm(aty))
 }
 
+/// ‖v‖∞ (NaN entries ignored, as `f64::max` does), in four independent lanes: the
+/// single-accumulator fold is a serial dependency chain the compiler may not reorder.
 fn inf_norm(v: &[f64]) -> f64 {
-    v.iter().fold(0.0, |a, x| a.max(x.abs()))
+    let mut acc = [0.0f64; 4];
+    let ch = v.chunks_exact(4);
+    let rem = ch.remainder();
+    for c in ch {
+        for l in 0..4 {
+            acc[l] = acc[l].max(c[l].abs());
+        }
+    }
+    let m = acc[0].max(acc[1]).max(acc[2].max(acc[3]));
+    rem.iter().fold(m, |a, x| a.max(x.abs()))
+}
+
+/// Whether every entry of `v` is finite, without a branch per entry: x · 0 is ±0
+/// for finite x and NaN otherwise, and a NaN survives the sums.
+pub(crate) fn all_finite(v: &[f64]) -> bool {
+    let mut acc = [0.0f64; 4];
+    let ch = v.chunks_exact(4);
+    let rem = ch.remainder();
+    for c in ch {
+        for l in 0..4 {
+            acc[l] += c[l] * 0.0;
+        }
+    }
+    let r: f64 = rem.iter().map(|x| x * 0.0).sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + r == 0.0
 }
 
 impl QpSolver for StructuredQp {

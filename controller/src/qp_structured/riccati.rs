@@ -132,10 +132,12 @@ struct Blk {
     fent: Vec<(u32, u32, u32)>,
     /// Offset of this block's F' = E⁻¹F values in [`Plan::fv`].
     foff: usize,
-    /// KKT index of R_j for each F nonzero.
-    fk: Vec<u32>,
     /// Row starts of F (the nonzeros are sorted by pair i).
     fptr: Vec<usize>,
+    /// The F nonzeros by column of R (indices into `fent`, pair order kept within
+    /// a column) and the column starts.
+    fcsc: Vec<u32>,
+    fcp: Vec<usize>,
     /// Offset of the pairs' 1 / e in [`Plan::ei`].
     eioff: usize,
     /// Offsets of the pair's P (full, row-major nx × nx) and C (row-major na × nx)
@@ -160,7 +162,8 @@ pub(super) struct Plan {
     cf: Vec<f64>,
     /// 1 / e of every pair (offset `pfoff`-like: `eoff` of the block).
     ei: Vec<f64>,
-    /// Scratch: Q = P F' (column-major, then row-major), two nx vectors, one nt vector.
+    /// Scratch: Q = [P F' | −C] (row-major nx × nt), one column of P F', two nx
+    /// vectors, one nt vector.
     qc: Vec<f64>,
     q: Vec<f64>,
     wa: Vec<f64>,
@@ -359,10 +362,6 @@ impl Plan {
                 sgoff += st.rows.len();
                 nsl += 1;
             }
-            let fk: Vec<u32> = fent
-                .iter()
-                .map(|&(_, j, _)| kidx[j as usize] as u32)
-                .collect();
             let nxp = lamcol[k].len();
             let mut fptr = vec![0usize; nxp + 1];
             for &(i, _, _) in &fent {
@@ -370,6 +369,15 @@ impl Plan {
             }
             for i in 0..nxp {
                 fptr[i + 1] += fptr[i];
+            }
+            let mut fcsc: Vec<u32> = (0..nfe as u32).collect();
+            fcsc.sort_by_key(|&e| fent[e as usize].1); // stable: pair order kept
+            let mut fcp = vec![0usize; nr + 1];
+            for &(_, j, _) in &fent {
+                fcp[j as usize + 1] += 1;
+            }
+            for j in 0..nr {
+                fcp[j + 1] += fcp[j];
             }
             nx_max = nx_max.max(lamcol[k].len()).max(nr - nu);
             nr_max = nr_max.max(nr);
@@ -384,8 +392,9 @@ impl Plan {
                 eloc,
                 fent,
                 foff,
-                fk,
                 fptr,
+                fcsc,
+                fcp,
                 eioff,
                 sl,
                 pfoff,
@@ -411,8 +420,8 @@ impl Plan {
             pf: vec![0.0; pfoff],
             ei: vec![0.0; eioff],
             cf: vec![0.0; cfoff],
-            qc: vec![0.0; nx_max * nr_max],
-            q: vec![0.0; nx_max * nr_max],
+            qc: vec![0.0; nx_max],
+            q: vec![0.0; nx_max * nt_max],
             wa: vec![0.0; nx_max],
             wb: vec![0.0; nx_max],
             fl: vec![0.0; nt_max],
@@ -493,33 +502,46 @@ impl Plan {
                     }
                 }
                 let fv = &self.fv[b.foff..b.foff + b.fent.len()];
-                // Q = P F' column by column (contiguous), then row-major
-                let qc = &mut self.qc[..nx * nr];
-                qc.fill(0.0);
-                for (&f, &(i, j, _)) in fv.iter().zip(&b.fent) {
-                    let pc = &ps[i as usize * nx..(i as usize + 1) * nx];
-                    let qj = &mut qc[j as usize * nx..(j as usize + 1) * nx];
-                    for (x, &p) in qj.iter_mut().zip(pc) {
-                        *x += p * f;
+                // Q = [P F' | −C], row-major nx × nt: column j of P F' accumulated from
+                // F' column j's nonzeros (in pair order), then −C, so that each F'
+                // nonzero below updates its column of T_k, R rows and globals, in one pass
+                let q = &mut self.q[..nx * nt];
+                let acc = &mut self.qc[..nx];
+                for j in 0..nr {
+                    // (the first nonzero sets the column: no per-column memset)
+                    let col = &b.fcsc[b.fcp[j]..b.fcp[j + 1]];
+                    if let Some((&e0, more)) = col.split_first() {
+                        let (i, f) = (b.fent[e0 as usize].0 as usize, fv[e0 as usize]);
+                        for (x, &p) in acc.iter_mut().zip(&ps[i * nx..(i + 1) * nx]) {
+                            *x = p * f;
+                        }
+                        for &e in more {
+                            let (i, f) = (b.fent[e as usize].0 as usize, fv[e as usize]);
+                            for (x, &p) in acc.iter_mut().zip(&ps[i * nx..(i + 1) * nx]) {
+                                *x += p * f;
+                            }
+                        }
+                        for (i, &v) in acc.iter().enumerate() {
+                            q[i * nt + j] = v;
+                        }
+                    } else {
+                        for i in 0..nx {
+                            q[i * nt + j] = 0.0;
+                        }
                     }
                 }
-                let q = &mut self.q[..nx * nr];
-                for j in 0..nr {
-                    for i in 0..nx {
-                        q[i * nr + j] = qc[j * nx + i];
+                for i in 0..nx {
+                    let ci = &t1[(nu1 + i) * nt1 + nr1..(nu1 + i) * nt1 + nr1 + na];
+                    for (d, &c) in q[i * nt + nr..(i + 1) * nt].iter_mut().zip(ci) {
+                        *d = -c;
                     }
                 }
                 // H̃[j, l] += Σ_i F'[i, l] Q[i, j] for j ≥ l, and −C F' on the globals
                 for (&f, &(i, l, _)) in fv.iter().zip(&b.fent) {
                     let (i, l) = (i as usize, l as usize);
-                    let dst = &mut tk[l * nt + l..l * nt + nr];
-                    for (x, &qv) in dst.iter_mut().zip(&q[i * nr + l..(i + 1) * nr]) {
+                    let dst = &mut tk[l * nt + l..(l + 1) * nt];
+                    for (x, &qv) in dst.iter_mut().zip(&q[i * nt + l..(i + 1) * nt]) {
                         *x += f * qv;
-                    }
-                    let col = &mut tk[l * nt + nr..l * nt + nr + na];
-                    let ci = &t1[(nu1 + i) * nt1 + nr1..(nu1 + i) * nt1 + nr1 + na];
-                    for (c, &cv) in col.iter_mut().zip(ci) {
-                        *c -= cv * f;
                     }
                 }
             }
@@ -611,9 +633,12 @@ impl Plan {
                 let j = b.nu + t;
                 *d = tk[j * nt + j];
             }
-            // dense LDLᵀ of the U columns, right-looking: the trailing part becomes
-            // the Schur complement on (X_k, globals).
-            for j in 0..b.nu {
+            // dense LDLᵀ of the U columns: right-looking among themselves, then their
+            // rank-nu update of the trailing part (X_k, globals), which becomes the
+            // Schur complement, four U columns per pass: T[r, c] −= Σ_j W[r, j] W[c, j] / d_j
+            // with W the unscaled columns (scaled to L last).
+            let nu = b.nu;
+            for j in 0..nu {
                 let (done, rest) = tk.split_at_mut((j + 1) * nt);
                 let colj = &mut done[j * nt..];
                 let kp = b.kidx[j];
@@ -631,7 +656,7 @@ impl Plan {
                 ldl.d[kp] = p;
                 let inv = 1.0 / p;
                 ldl.dinv[kp] = inv;
-                for c in j + 1..nt {
+                for c in j + 1..nu {
                     let wc = colj[c];
                     if wc == 0.0 {
                         continue;
@@ -642,11 +667,39 @@ impl Plan {
                         *x -= w * f;
                     }
                 }
-                for v in &mut colj[j + 1..nt] {
+            }
+            let (left, right) = tk.split_at_mut(nu * nt);
+            for c in nu..nt {
+                let len = nt - c;
+                let dst = &mut right[(c - nu) * nt + c..(c - nu + 1) * nt];
+                let col = |j: usize| &left[j * nt + c..j * nt + nt];
+                let fac = |j: usize| left[j * nt + c] * ldl.dinv[b.kidx[j]];
+                let mut j = 0;
+                while j + 4 <= nu {
+                    let (f0, f1, f2, f3) = (fac(j), fac(j + 1), fac(j + 2), fac(j + 3));
+                    let (a0, a1, a2, a3) = (col(j), col(j + 1), col(j + 2), col(j + 3));
+                    for i in 0..len {
+                        dst[i] -= f0 * a0[i] + f1 * a1[i] + f2 * a2[i] + f3 * a3[i];
+                    }
+                    j += 4;
+                }
+                while j < nu {
+                    let f = fac(j);
+                    if f != 0.0 {
+                        for (x, &w) in dst.iter_mut().zip(col(j)) {
+                            *x -= w * f;
+                        }
+                    }
+                    j += 1;
+                }
+            }
+            for j in 0..nu {
+                let inv = ldl.dinv[b.kidx[j]];
+                for v in &mut left[j * nt + j + 1..(j + 1) * nt] {
                     *v *= inv;
                 }
             }
-            if !tk.iter().all(|v| v.is_finite()) {
+            if !super::all_finite(tk) {
                 return false;
             }
             // P_k must stay positive, and must not come out of a cancellation that
@@ -675,10 +728,15 @@ impl Plan {
     /// global block must already be factorised in `ldl`.
     pub(super) fn solve(&mut self, ldl: &BlockLdl, r: &mut [f64]) {
         let nb = ldl.nb;
-        // elimination: stages N … 0
+        // elimination: stages N … 0, on the block's entries gathered into `fl` (T
+        // order: U, X, globals; the globals are the same rows in every block)
         for k in (0..nb).rev() {
             let b = &self.blocks[k];
-            let (nt, nu) = (b.nt, b.nu);
+            let (nt, nu, nr) = (b.nt, b.nu, b.nr);
+            let fl = &mut self.fl[..nt];
+            for (f, &ki) in fl.iter_mut().zip(&b.kidx) {
+                *f = r[ki];
+            }
             if k + 1 < nb {
                 let b1 = &self.blocks[k + 1];
                 let pv = PairView::new(&self.blocks, k, (&self.pf, &self.cf, &self.ei, &self.fv));
@@ -693,12 +751,12 @@ impl Plan {
                     let wb = r[b1.kidx[nu1 + i]] - super::dot2(row, wa);
                     self.wb[i] = wb;
                     let (lo, hi) = (b.fptr[i], b.fptr[i + 1]);
-                    for (&f, &ki) in fv[lo..hi].iter().zip(&b.fk[lo..hi]) {
-                        r[ki as usize] -= f * wb;
+                    for (&f, &(_, j, _)) in fv[lo..hi].iter().zip(&b.fent[lo..hi]) {
+                        fl[j as usize] -= f * wb;
                     }
                 }
-                for (a, &ki) in b1.kidx[b1.nr..].iter().enumerate() {
-                    r[ki] -= super::dot2(&cs[a * nx..(a + 1) * nx], wa);
+                for (a, g) in fl[nr..].iter_mut().enumerate() {
+                    *g -= super::dot2(&cs[a * nx..(a + 1) * nx], wa);
                 }
             }
             for sl in &b.sl {
@@ -706,16 +764,12 @@ impl Plan {
                 if fv_s != 0.0 {
                     for (t, &(_, _, _, xt)) in sl.rows.iter().enumerate() {
                         if xt != u32::MAX {
-                            r[b.kidx[xt as usize]] -= self.sg[sl.goff + t] * fv_s;
+                            fl[xt as usize] -= self.sg[sl.goff + t] * fv_s;
                         }
                     }
                 }
             }
             let tk = &self.t[b.toff..b.toff + nt * nt];
-            let fl = &mut self.fl[..nt];
-            for (f, &ki) in fl.iter_mut().zip(&b.kidx) {
-                *f = r[ki];
-            }
             for j in 0..nu {
                 let v = fl[j];
                 if v != 0.0 {
@@ -740,10 +794,11 @@ impl Plan {
             *v *= d;
         }
         BlockLdl::bwd(&ldl.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
-        // back-substitution: stages 0 … N
+        // back-substitution: stages 0 … N (X_k and the globals are solved when block k
+        // is reached, so `fl` holds every value the block reads)
         for k in 0..nb {
             let b = &self.blocks[k];
-            let (nt, nu) = (b.nt, b.nu);
+            let (nt, nu, nr) = (b.nt, b.nu, b.nr);
             let tk = &self.t[b.toff..b.toff + nt * nt];
             let fl = &mut self.fl[..nt];
             for (f, &ki) in fl.iter_mut().zip(&b.kidx) {
@@ -763,7 +818,7 @@ impl Plan {
                 let mut v = r[sl.kp];
                 for (t, &(_, _, _, xt)) in sl.rows.iter().enumerate() {
                     if xt != u32::MAX {
-                        v -= self.sg[sl.goff + t] * r[b.kidx[xt as usize]];
+                        v -= self.sg[sl.goff + t] * fl[xt as usize];
                     }
                 }
                 r[sl.kp] = v * self.sinv[sl.sidx];
@@ -776,8 +831,8 @@ impl Plan {
                 for i in 0..nx {
                     let (lo, hi) = (b.fptr[i], b.fptr[i + 1]);
                     let mut acc = r[b.lam[i]] * ei[i];
-                    for (&f, &ki) in fv[lo..hi].iter().zip(&b.fk[lo..hi]) {
-                        acc -= f * r[ki as usize];
+                    for (&f, &(_, j, _)) in fv[lo..hi].iter().zip(&b.fent[lo..hi]) {
+                        acc -= f * fl[j as usize];
                     }
                     self.wa[i] = acc;
                 }
@@ -785,8 +840,7 @@ impl Plan {
                 for i in 0..nx {
                     self.wb[i] = r[b1.kidx[nu1 + i]];
                 }
-                for (a, &ki) in b1.kidx[b1.nr..].iter().enumerate() {
-                    let vg = r[ki];
+                for (a, &vg) in fl[nr..].iter().enumerate() {
                     if vg != 0.0 {
                         for (x, &c) in self.wb[..nx].iter_mut().zip(&cs[a * nx..(a + 1) * nx]) {
                             *x -= c * vg;
