@@ -930,6 +930,14 @@ pub struct StructuredQp {
     ai_rowval: Vec<u32>,
     ai_nz: Vec<u32>,
     ai_val: Vec<f64>,
+    /// A by rows (CSR, columns ascending in each row; `ar_nz` maps its entries to
+    /// A's, `ar_val` holds the scaled values, refreshed with A's): A z as row dot
+    /// products, with the sum of each row in the same order as a CSC scatter but
+    /// without the scatter's zero fill and read-modify-write of the output.
+    ar_ptr: Vec<usize>,
+    ar_col: Vec<u32>,
+    ar_nz: Vec<u32>,
+    ar_val: Vec<f64>,
     /// Elastic slack of each inequality row (nonzero index into A, `u32::MAX` if none).
     elastic: Vec<u32>,
     /// Column of each nonzero of A.
@@ -1511,6 +1519,25 @@ impl StructuredQp {
             ai_colptr.push(ai_rowval.len());
         }
         let ai_val = vec![0.0; ai_nz.len()];
+        let mut ar_ptr = vec![0usize; m + 1];
+        for &r in &data.a.rowval {
+            ar_ptr[r + 1] += 1;
+        }
+        for r in 0..m {
+            ar_ptr[r + 1] += ar_ptr[r];
+        }
+        let nnz = data.a.nzval.len();
+        let (mut ar_col, mut ar_nz) = (vec![0u32; nnz], vec![0u32; nnz]);
+        let mut next = ar_ptr.clone();
+        for j in 0..n {
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                let r = data.a.rowval[t];
+                ar_col[next[r]] = j as u32;
+                ar_nz[next[r]] = t as u32;
+                next[r] += 1;
+            }
+        }
+        let ar_val = vec![0.0; nnz];
         let mut qp = StructuredQp {
             opt,
             n,
@@ -1592,6 +1619,10 @@ impl StructuredQp {
             ai_rowval,
             ai_nz,
             ai_val,
+            ar_ptr,
+            ar_col,
+            ar_nz,
+            ar_val,
             elastic,
             a_col,
         };
@@ -1738,6 +1769,9 @@ impl StructuredQp {
         for (v, &t) in self.ai_val.iter_mut().zip(&self.ai_nz) {
             *v = self.a_nzval[t as usize];
         }
+        for (v, &t) in self.ar_val.iter_mut().zip(&self.ar_nz) {
+            *v = self.a_nzval[t as usize];
+        }
     }
 
     /// out = P z (P symmetric, upper triangle stored).
@@ -1762,29 +1796,24 @@ impl StructuredQp {
 
     /// out = A z (all rows).
     fn a_mul(&self, z: &[f64], out: &mut [f64]) {
-        out.fill(0.0);
-        for j in 0..self.n {
-            let zj = z[j];
-            if zj == 0.0 {
-                continue;
-            }
-            for t in self.a_colptr[j]..self.a_colptr[j + 1] {
-                out[self.a_rowval[t]] += self.a_nzval[t] * zj;
-            }
-        }
+        self.rows_mul(0, z, out);
     }
 
     /// out = A_I z (the inequality rows only, `out` mi long).
     fn ai_mul(&self, z: &[f64], out: &mut [f64]) {
-        out.fill(0.0);
-        for (j, &zj) in z.iter().enumerate().take(self.n) {
-            if zj == 0.0 {
-                continue;
+        self.rows_mul(self.me, z, out);
+    }
+
+    /// out\[i\] = (A z)\[r0 + i\] for the rows r0.. of A, by the CSR copy.
+    fn rows_mul(&self, r0: usize, z: &[f64], out: &mut [f64]) {
+        let ptr = &self.ar_ptr[r0..];
+        for (o, w) in out.iter_mut().zip(ptr.windows(2)) {
+            let (lo, hi) = (w[0], w[1]);
+            let mut s = 0.0;
+            for (&c, &v) in self.ar_col[lo..hi].iter().zip(&self.ar_val[lo..hi]) {
+                s += v * z[c as usize];
             }
-            let (lo, hi) = (self.ai_colptr[j], self.ai_colptr[j + 1]);
-            for (&r, &v) in self.ai_rowval[lo..hi].iter().zip(&self.ai_val[lo..hi]) {
-                out[r as usize] += v * zj;
-            }
+            *o = s;
         }
     }
 
