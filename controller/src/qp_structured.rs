@@ -147,6 +147,13 @@ const STATIC_REG: f64 = 1e-11;
 const DYN_EPS: f64 = 1e-13;
 const DYN_DELTA: f64 = 1e-7;
 const IR_MAX: usize = 3;
+/// Iterative refinement stops once a correction fails to shrink the KKT residual
+/// below this fraction of the previous one (and a correction that grew it is
+/// undone). Late in a solve the residual sits at its rounding floor (W spans
+/// ~20 decades): on the replayed UAV flight, every correction past the first
+/// left it within 10 % of where it was, so the fixed IR_MAX rounds cost two
+/// extra solves and KKT products per direction for nothing.
+const IR_STALL: f64 = 0.5;
 /// Merit (max of relative residuals and gap) below which the KKT solves are refined.
 const REFINE_BELOW: f64 = 1e-4;
 /// Merit accepted as [`QpStatus::AlmostSolved`] when the iteration stalls or breaks down.
@@ -1940,28 +1947,46 @@ impl StructuredQp {
             return;
         }
         let rn = inf_norm(&self.rhs_z).max(inf_norm(&self.rhs_y));
-        for _ in 0..IR_MAX {
+        let thr = 1e-10 * (1.0 + rn);
+        let mut e_prev = f64::INFINITY;
+        let mut corrections = 0usize;
+        while corrections < IR_MAX {
             let (dz, dy) = (std::mem::take(&mut self.dz), std::mem::take(&mut self.dy));
             let (mut tz, mut ty) = (std::mem::take(&mut self.tz), std::mem::take(&mut self.ty));
             self.kkt_mul(&dz, &dy, &mut tz, &mut ty);
-            let mut e: f64 = 0.0;
-            for v in 0..n {
-                let r = self.rhs_z[v] - tz[v];
-                e = e.max(r.abs());
-                self.kr[self.kpos[v]] = r;
-            }
-            for r in 0..me {
-                let x = self.rhs_y[r] - ty[r];
-                e = e.max(x.abs());
-                self.kr[self.kpos[n + r]] = x;
-            }
             self.dz = dz;
             self.dy = dy;
-            self.tz = tz;
-            self.ty = ty;
-            if e <= 1e-10 * (1.0 + rn) {
+            let e = self
+                .rhs_z
+                .iter()
+                .zip(&tz)
+                .chain(self.rhs_y.iter().zip(&ty))
+                .fold(0.0f64, |a, (r, t)| a.max((r - t).abs()));
+            let stalled = corrections > 0 && e > IR_STALL * e_prev;
+            if e <= thr || stalled {
+                if stalled && e > e_prev {
+                    // the last correction (still in `kr`) made it worse: undo it
+                    for v in 0..n {
+                        self.dz[v] -= self.kr[self.kpos[v]];
+                    }
+                    for r in 0..me {
+                        self.dy[r] -= self.kr[self.kpos[n + r]];
+                    }
+                }
+                self.tz = tz;
+                self.ty = ty;
                 break;
             }
+            for v in 0..n {
+                self.kr[self.kpos[v]] = self.rhs_z[v] - tz[v];
+            }
+            for r in 0..me {
+                self.kr[self.kpos[n + r]] = self.rhs_y[r] - ty[r];
+            }
+            self.tz = tz;
+            self.ty = ty;
+            e_prev = e;
+            corrections += 1;
             self.ir_steps += 1;
             self.ldl.solve(&mut self.kr);
             for v in 0..n {
