@@ -147,6 +147,8 @@ const STATIC_REG: f64 = 1e-11;
 const DYN_EPS: f64 = 1e-13;
 const DYN_DELTA: f64 = 1e-7;
 const IR_MAX: usize = 3;
+/// Shortest run of the Riccati assembly's copy list that is copied as a slice.
+const RUN_MIN: usize = 16;
 /// Iterative refinement stops once a correction fails to shrink the KKT residual
 /// below this fraction of the previous one (and a correction that grew it is
 /// undone). Late in a solve the residual sits at its rounding floor (W spans
@@ -879,8 +881,12 @@ pub struct StructuredQp {
     /// The rows of the slacks that the Riccati path eliminates in closed form:
     /// added to the KKT storage only for the generic factorisation.
     pairs_def: PairGroups,
-    /// Runs (start, length) of the KKT storage that the Riccati assembly copies.
+    /// Runs (start, length) of the KKT storage that the Riccati assembly copies,
+    /// the long ones; the entries of the short runs are listed one by one in
+    /// `ric_single` (most runs are 1–4 entries: a `memcpy` call each cost more
+    /// than the copy).
     ric_copy: Vec<(usize, usize)>,
+    ric_single: Vec<u32>,
     /// The Riccati path failed earlier in this solve: the generic one is used.
     ric_off: bool,
     // iterates
@@ -1502,6 +1508,12 @@ impl StructuredQp {
                 }
             }
         }
+        let ric_single: Vec<u32> = ric_copy
+            .iter()
+            .filter(|r| r.1 < RUN_MIN)
+            .flat_map(|&(a, len)| (a..a + len).map(|l| l as u32))
+            .collect();
+        ric_copy.retain(|r| r.1 >= RUN_MIN);
         if ldl.ric.is_some() {
             for sl in &slacks {
                 for r in &sl.rows {
@@ -1584,6 +1596,7 @@ impl StructuredQp {
             pairs: PairGroups::new(&pairs_main),
             pairs_def: PairGroups::new(&pairs_def),
             ric_copy,
+            ric_single,
             ric_off: false,
             z: vec![0.0; n],
             y: vec![0.0; me],
@@ -1856,6 +1869,9 @@ impl StructuredQp {
             let m = &mut self.ldl.m;
             for &(a, len) in &self.ric_copy {
                 m[a..a + len].copy_from_slice(&self.base[a..a + len]);
+            }
+            for &l in &self.ric_single {
+                m[l as usize] = self.base[l as usize];
             }
             self.pairs.add_to(m, &self.w);
             if !self.ldl.factor_riccati(&self.w, &self.a_nzval) {
