@@ -2086,9 +2086,12 @@ impl StructuredQp {
     /// Largest step in (0, 1] keeping s + α ds ≥ 0 and λ + α dλ ≥ 0.
     fn max_step(s: &[f64], ds: &[f64], l: &[f64], dl: &[f64]) -> f64 {
         // −x/d < a ⇔ x < a·(−d) for d < 0: divide only when the bound tightens.
+        // With x > 0 (s and λ stay positive) and a > 0, x < −a·d already implies
+        // d < 0: one test per entry, almost always false, so a branch the CPU
+        // predicts (the sign test alone was a coin flip per entry).
         let mut a: f64 = 1.0;
         for (x, d) in s.iter().zip(ds).chain(l.iter().zip(dl)) {
-            if *d < 0.0 && *x < -a * *d {
+            if *x < -a * *d {
                 a = a.min(-x / d);
             }
         }
@@ -2326,18 +2329,18 @@ fn dual_scale(q: &[f64], pz: &[f64], aty: &[f64]) -> f64 {
     1.0 + inf_norm(q).max(inf_norm(pz)).max(inf_norm(aty))
 }
 
-/// ‖v‖∞ (NaN entries ignored, as `f64::max` does), in four independent lanes: the
+/// ‖v‖∞ (NaN entries ignored, as `f64::max` does), in eight independent lanes: the
 /// single-accumulator fold is a serial dependency chain the compiler may not reorder.
 fn inf_norm(v: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 4];
-    let ch = v.chunks_exact(4);
+    let mut acc = [0.0f64; 8];
+    let ch = v.chunks_exact(8);
     let rem = ch.remainder();
     for c in ch {
-        for l in 0..4 {
+        for l in 0..8 {
             acc[l] = acc[l].max(c[l].abs());
         }
     }
-    let m = acc[0].max(acc[1]).max(acc[2].max(acc[3]));
+    let m = acc.iter().fold(0.0f64, |a, &x| a.max(x));
     rem.iter().fold(m, |a, x| a.max(x.abs()))
 }
 
