@@ -27,7 +27,9 @@
 //! static regularisation δ (1e-11, on the equilibrated matrix) and a dynamic
 //! one on tiny pivots keep the LDLᵀ without pivoting stable (a quasi-definite matrix is strongly
 //! factorisable, Vanderbei 1995); up to three steps of iterative refinement
-//! against the unregularised matrix remove the bias of δ.
+//! against the unregularised matrix remove the bias of δ, stopping early once a
+//! step no longer halves the residual (late in a solve it sits at its rounding
+//! floor) and undoing a step that grew it.
 //!
 //! # Factorisation: the block structure
 //! The KKT unknowns are ordered block by block: block k holds the primal
