@@ -891,6 +891,11 @@ pub struct StructuredQp {
     ric_single: Vec<u32>,
     /// The Riccati path failed earlier in this solve: the generic one is used.
     ric_off: bool,
+    /// Refinement stalled at its first correction twice in a row in this solve:
+    /// the residual is at its rounding floor, later directions are not refined
+    /// (unless a dynamic pivot was regularised).
+    ir_floor: bool,
+    ir_stalls: u32,
     // iterates
     z: Vec<f64>,
     y: Vec<f64>,
@@ -1600,6 +1605,8 @@ impl StructuredQp {
             ric_copy,
             ric_single,
             ric_off: false,
+            ir_floor: false,
+            ir_stalls: 0,
             z: vec![0.0; n],
             y: vec![0.0; me],
             lam: vec![0.0; mi],
@@ -1961,7 +1968,7 @@ impl StructuredQp {
         for r in 0..me {
             self.dy[r] = self.kv[self.kpos[n + r]];
         }
-        if !self.refine && self.ldl.n_dyn == 0 {
+        if (!self.refine || self.ir_floor) && self.ldl.n_dyn == 0 {
             return;
         }
         let rn = inf_norm(&self.rhs_z).max(inf_norm(&self.rhs_y));
@@ -1981,6 +1988,12 @@ impl StructuredQp {
                 .chain(self.rhs_y.iter().zip(&ty))
                 .fold(0.0f64, |a, (r, t)| a.max((r - t).abs()));
             let stalled = corrections > 0 && e > IR_STALL * e_prev;
+            if stalled && corrections == 1 {
+                self.ir_stalls += 1;
+                self.ir_floor = self.ir_stalls >= 2;
+            } else if e <= thr {
+                self.ir_stalls = 0;
+            }
             if e <= thr || stalled {
                 if stalled && e > e_prev {
                     // the last correction (still in `kr`) made it worse: undo it
@@ -2385,6 +2398,8 @@ impl QpSolver for StructuredQp {
         let tol = self.opt.tol;
         self.ir_steps = 0;
         self.ric_off = false;
+        self.ir_floor = false;
+        self.ir_stalls = 0;
         self.refine = true;
         if self.opt.warm_start && self.warm_next && self.has_point {
             self.warm_point();
