@@ -29,7 +29,9 @@
 //! factorisable, Vanderbei 1995); up to three steps of iterative refinement
 //! against the unregularised matrix remove the bias of δ, stopping early once a
 //! step no longer halves the residual (late in a solve it sits at its rounding
-//! floor) and undoing a step that grew it.
+//! floor) and undoing a step that grew it; after two directions of a QP whose
+//! first step stalled, the QP's remaining directions are not refined unless a
+//! pivot was regularised.
 //!
 //! # Factorisation: the block structure
 //! The KKT unknowns are ordered block by block: block k holds the primal
