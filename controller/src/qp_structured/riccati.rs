@@ -746,10 +746,20 @@ impl Plan {
                     self.wa[i] = r[b.lam[i]] * ei[i];
                 }
                 let wa = &self.wa[..nx];
+                let wbv = &mut self.wb[..nx];
+                for (w, &ki) in wbv.iter_mut().zip(&b1.kidx[nu1..nu1 + nx]) {
+                    *w = r[ki];
+                }
+                // P w_a by columns (P is symmetric): axpys, no horizontal sums
+                for (c, &w) in wa.iter().enumerate() {
+                    if w != 0.0 {
+                        for (x, &p) in wbv.iter_mut().zip(&ps[c * nx..(c + 1) * nx]) {
+                            *x -= p * w;
+                        }
+                    }
+                }
                 for i in 0..nx {
-                    let row = &ps[i * nx..(i + 1) * nx];
-                    let wb = r[b1.kidx[nu1 + i]] - super::dot2(row, wa);
-                    self.wb[i] = wb;
+                    let wb = self.wb[i];
                     let (lo, hi) = (b.fptr[i], b.fptr[i + 1]);
                     for (&f, &(_, j, _)) in fv[lo..hi].iter().zip(&b.fent[lo..hi]) {
                         fl[j as usize] -= f * wb;
@@ -848,9 +858,16 @@ impl Plan {
                     }
                 }
                 let wa = &self.wa[..nx];
-                for i in 0..nx {
-                    let row = &ps[i * nx..(i + 1) * nx];
-                    self.wb[i] = (self.wb[i] - super::dot2(row, wa)) * ei[i];
+                let wbv = &mut self.wb[..nx];
+                for (c, &w) in wa.iter().enumerate() {
+                    if w != 0.0 {
+                        for (x, &p) in wbv.iter_mut().zip(&ps[c * nx..(c + 1) * nx]) {
+                            *x -= p * w;
+                        }
+                    }
+                }
+                for (x, &e) in wbv.iter_mut().zip(ei) {
+                    *x *= e;
                 }
                 for i in 0..nx {
                     r[b1.kidx[nu1 + i]] = self.wa[i];
