@@ -2363,7 +2363,7 @@ fn inf_norm(v: &[f64]) -> f64 {
 
 /// Whether every entry of `v` is finite, without a branch per entry: x · 0 is ±0
 /// for finite x and NaN otherwise, and a NaN survives the sums.
-pub(crate) fn all_finite(v: &[f64]) -> bool {
+fn all_finite(v: &[f64]) -> bool {
     let mut acc = [0.0f64; 4];
     let ch = v.chunks_exact(4);
     let rem = ch.remainder();

@@ -676,11 +676,8 @@ impl Plan {
                 let fac = |j: usize| left[j * nt + c] * ldl.dinv[b.kidx[j]];
                 let mut j = 0;
                 while j + 4 <= nu {
-                    let (f0, f1, f2, f3) = (fac(j), fac(j + 1), fac(j + 2), fac(j + 3));
-                    let (a0, a1, a2, a3) = (col(j), col(j + 1), col(j + 2), col(j + 3));
-                    for i in 0..len {
-                        dst[i] -= f0 * a0[i] + f1 * a1[i] + f2 * a2[i] + f3 * a3[i];
-                    }
+                    let pend = [0, 1, 2, 3].map(|t| (fac(j + t), (j + t) * nt + c));
+                    super::axpy4(dst, left, &pend, len);
                     j += 4;
                 }
                 while j < nu {
@@ -750,14 +747,7 @@ impl Plan {
                 for (w, &ki) in wbv.iter_mut().zip(&b1.kidx[nu1..nu1 + nx]) {
                     *w = r[ki];
                 }
-                // P w_a by columns (P is symmetric): axpys, no horizontal sums
-                for (c, &w) in wa.iter().enumerate() {
-                    if w != 0.0 {
-                        for (x, &p) in wbv.iter_mut().zip(&ps[c * nx..(c + 1) * nx]) {
-                            *x -= p * w;
-                        }
-                    }
-                }
+                sub_sym_mul(wbv, ps, wa);
                 for i in 0..nx {
                     let wb = self.wb[i];
                     let (lo, hi) = (b.fptr[i], b.fptr[i + 1]);
@@ -859,13 +849,7 @@ impl Plan {
                 }
                 let wa = &self.wa[..nx];
                 let wbv = &mut self.wb[..nx];
-                for (c, &w) in wa.iter().enumerate() {
-                    if w != 0.0 {
-                        for (x, &p) in wbv.iter_mut().zip(&ps[c * nx..(c + 1) * nx]) {
-                            *x -= p * w;
-                        }
-                    }
-                }
+                sub_sym_mul(wbv, ps, wa);
                 for (x, &e) in wbv.iter_mut().zip(ei) {
                     *x *= e;
                 }
@@ -873,6 +857,19 @@ impl Plan {
                     r[b1.kidx[nu1 + i]] = self.wa[i];
                     r[b.lam[i]] = self.wb[i];
                 }
+            }
+        }
+    }
+}
+
+/// out −= P w for the symmetric nx × nx P (row-major, so its rows are its
+/// columns), by columns: axpys, no horizontal sums.
+fn sub_sym_mul(out: &mut [f64], p: &[f64], w: &[f64]) {
+    let nx = w.len();
+    for (c, &wc) in w.iter().enumerate() {
+        if wc != 0.0 {
+            for (x, &pv) in out.iter_mut().zip(&p[c * nx..(c + 1) * nx]) {
+                *x -= pv * wc;
             }
         }
     }
