@@ -164,6 +164,15 @@ const IR_STALL: f64 = 0.5;
 const REFINE_BELOW: f64 = 1e-4;
 /// Merit accepted as [`QpStatus::AlmostSolved`] when the iteration stalls or breaks down.
 const REDUCED_TOL: f64 = 1e-5;
+/// Best merit, as a multiple of the tolerance, from which the first iteration that
+/// fails to improve it ends the solve as [`QpStatus::AlmostSolved`] (Clarabel's
+/// "insufficient progress" exit). Near the tolerance the KKT solves sit at their
+/// rounding floor (W spans ~20 decades) and a step that worsens the merit is a
+/// breakdown, not a detour: on the replayed UAV flight, the QPs that ended
+/// `AlmostSolved` after three such steps spent 955 iterations past their best
+/// iterate; with this exit their count fell from 319 to 200 of 17 900 QPs and the
+/// IPM iterations per step from 3.36 to 3.28.
+const STALL_NEAR: f64 = 10.0;
 /// Step length below which an iteration counts as crawling.
 const CRAWL_ALPHA: f64 = 0.05;
 /// Crawling iterations in a row that trigger the one re-centring per solve.
@@ -2463,8 +2472,11 @@ impl QpSolver for StructuredQp {
                 status = QpStatus::Infeasible;
                 break;
             }
-            // Stalled at the accuracy floor: the best iterate is as good as it gets.
-            if since_best >= 3 && best <= REDUCED_TOL {
+            // Stalled at the accuracy floor: the best iterate is as good as it gets
+            // (three iterations without a new best), or, once the best is within
+            // STALL_NEAR of the tolerance, at the first step that fails to improve it.
+            if since_best >= 3 && best <= REDUCED_TOL || since_best >= 1 && best <= STALL_NEAR * tol
+            {
                 status = QpStatus::AlmostSolved;
                 break;
             }
