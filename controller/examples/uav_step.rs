@@ -31,6 +31,10 @@ fn main() -> anyhow::Result<()> {
         "structured" => QpBackend::Structured,
         _ => QpBackend::Clarabel,
     };
+    // `RUST_LOG=controller=trace` prints the solver's iterations.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .try_init();
     let mut c = Controller::from_scenario(&s)?;
     let x = {
         let mut x = s.plant.x0.clone();
