@@ -92,6 +92,10 @@
 //! * The deadline is checked before each iteration; the best iterate so far
 //!   (smallest max of relative residuals and gap) is returned with
 //!   [`QpStatus::Deadline`] (or [`QpStatus::MaxIterations`]).
+//! * Stall: the best iterate is returned as [`QpStatus::AlmostSolved`] after
+//!   three iterations without a new best once the best merit is ≤ 1e-5, or at
+//!   the first such iteration once it is within 10·`tol` (the KKT solves are
+//!   then at their rounding floor, and a worse merit is a breakdown).
 //! * Primal infeasibility: a Farkas certificate (y, λ ≥ 0) with bᵀ(y, λ) < 0
 //!   and ‖Aᵀ(y, λ)‖∞ ≤ 1e-7·|bᵀ(y, λ)|; dual infeasibility: a direction with
 //!   P dz, A_E dz ≈ 0, A_I dz ≤ 0 and qᵀdz < 0. Both are reported as
