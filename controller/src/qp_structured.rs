@@ -92,10 +92,10 @@
 //! * The deadline is checked before each iteration; the best iterate so far
 //!   (smallest max of relative residuals and gap) is returned with
 //!   [`QpStatus::Deadline`] (or [`QpStatus::MaxIterations`]).
-//! * Stall: the best iterate is returned as [`QpStatus::AlmostSolved`] after
-//!   three iterations without a new best once the best merit is ≤ 1e-5, or at
-//!   the first such iteration once it is within 10·`tol` (the KKT solves are
-//!   then at their rounding floor, and a worse merit is a breakdown).
+//! * Stall: once the best merit is ≤ 1e-5, the best iterate is returned as
+//!   [`QpStatus::AlmostSolved`] after three iterations without a new best, or
+//!   after one once it is within 10·`tol` (the KKT solves are then at their
+//!   rounding floor, and a worse merit is a breakdown).
 //! * Primal infeasibility: a Farkas certificate (y, λ ≥ 0) with bᵀ(y, λ) < 0
 //!   and ‖Aᵀ(y, λ)‖∞ ≤ 1e-7·|bᵀ(y, λ)|; dual infeasibility: a direction with
 //!   P dz, A_E dz ≈ 0, A_I dz ≤ 0 and qᵀdz < 0. Both are reported as
@@ -2477,10 +2477,10 @@ impl QpSolver for StructuredQp {
                 break;
             }
             // Stalled at the accuracy floor: the best iterate is as good as it gets
-            // (three iterations without a new best), or, once the best is within
-            // STALL_NEAR of the tolerance, at the first step that fails to improve it.
-            if since_best >= 3 && best <= REDUCED_TOL || since_best >= 1 && best <= STALL_NEAR * tol
-            {
+            // after three iterations without a new best, or after one once the best
+            // is within STALL_NEAR of the tolerance.
+            let patience = if best <= STALL_NEAR * tol { 1 } else { 3 };
+            if since_best >= patience && best <= REDUCED_TOL {
                 status = QpStatus::AlmostSolved;
                 break;
             }
