@@ -17,7 +17,9 @@
 //! `TRACE_AT=SEQ` prints the solver's trace (every interior-point iteration) for
 //! the step with that sequence number; `REPLAY_STEPS=K` stops after K steps;
 //! `REPLAY_REPEAT=R` runs the sequence R times (for profilers); `REPLAY_WORST=K`
-//! lists the K slowest steps.
+//! lists the K slowest steps; `REPLAY_BUDGET_S=B` sets the per-step budget (1 s;
+//! raise it under valgrind, where a step can take that long and a deadline would
+//! make the iteration counts depend on the timing).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -123,6 +125,13 @@ fn main() -> anyhow::Result<()> {
         .ok()
         .and_then(|v| v.parse::<usize>().ok())
         .unwrap_or(1);
+    // per-step budget, s (under valgrind a step can take a second: raise it there so
+    // that no deadline cuts the solves and the counts do not depend on the timing)
+    let budget = std::env::var("REPLAY_BUDGET_S")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .unwrap_or(1.0);
     for (seq, x) in std::iter::repeat_n(&xs, repeat).flatten() {
         let o = obs.get(seq).unwrap_or(&none);
         if std::env::var("TRACE_AT")
@@ -135,7 +144,7 @@ fn main() -> anyhow::Result<()> {
                 .try_init();
         }
         let t0 = Instant::now();
-        let out = ctl.step(x, o, &target, Duration::from_secs(1));
+        let out = ctl.step(x, o, &target, Duration::from_secs_f64(budget));
         let ms = t0.elapsed().as_secs_f64() * 1e3;
         t.push(ms);
         steps.push((ms, *seq, out.sqp_iters, out.qp_iters, out.status));

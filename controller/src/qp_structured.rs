@@ -790,6 +790,10 @@ struct Pair {
 /// destination once).
 #[derive(Debug, Clone, Default)]
 struct PairGroups {
+    /// The pairs of each nonzero of A (CSR over the nonzeros: indices into `nz`
+    /// and `coef`), for [`PairGroups::refresh_some`].
+    by_nz_ptr: Vec<u32>,
+    by_nz: Vec<u32>,
     dest: Vec<u32>,
     ptr: Vec<u32>,
     row: Vec<u32>,
@@ -798,8 +802,8 @@ struct PairGroups {
 }
 
 impl PairGroups {
-    /// Groups pairs sorted by destination.
-    fn new(pairs: &[Pair]) -> PairGroups {
+    /// Groups pairs sorted by destination (`nnz`: the number of nonzeros of A).
+    fn new(pairs: &[Pair], nnz: usize) -> PairGroups {
         let mut g = PairGroups::default();
         g.ptr.push(0);
         for (t, p) in pairs.iter().enumerate() {
@@ -816,7 +820,39 @@ impl PairGroups {
             g.ptr.push(pairs.len() as u32);
         }
         g.coef = vec![0.0; pairs.len()];
+        let mut cnt = vec![0u32; nnz + 1];
+        for &(i, j) in &g.nz {
+            cnt[i as usize + 1] += 1;
+            if j != i {
+                cnt[j as usize + 1] += 1;
+            }
+        }
+        for t in 0..nnz {
+            cnt[t + 1] += cnt[t];
+        }
+        let mut next = cnt.clone();
+        g.by_nz = vec![0; cnt[nnz] as usize];
+        for (c, &(i, j)) in g.nz.iter().enumerate() {
+            let both = [i, j];
+            for &t in if j != i { &both[..] } else { &both[..1] } {
+                let at = &mut next[t as usize];
+                g.by_nz[*at as usize] = c as u32;
+                *at += 1;
+            }
+        }
+        g.by_nz_ptr = cnt;
         g
+    }
+
+    /// [`PairGroups::refresh`] of the pairs that hold one of the nonzeros `changed`.
+    fn refresh_some(&mut self, a: &[f64], changed: &[u32]) {
+        for &t in changed {
+            let (lo, hi) = (self.by_nz_ptr[t as usize], self.by_nz_ptr[t as usize + 1]);
+            for &c in &self.by_nz[lo as usize..hi as usize] {
+                let (i, j) = self.nz[c as usize];
+                self.coef[c as usize] = a[i as usize] * a[j as usize];
+            }
+        }
     }
 
     /// coef_t ← a\[nz1_t\]·a\[nz2_t\].
@@ -867,6 +903,20 @@ pub struct StructuredQp {
     scaled: bool,
     /// Mean column norm of D P D for the current D (P never changes).
     mean_p: f64,
+    /// The column norms of D P D alone for the current D (the P part of `nrm_d`).
+    pnorm_d: Vec<f64>,
+    /// In-place updates ([`StructuredQp::update_in_place`]): the changed nonzeros
+    /// of A, the columns and rows they touch (and marks for them), and the
+    /// positions of each nonzero of A in the row-wise copies (`u32::MAX`: none).
+    chg: Vec<u32>,
+    chg_cols: Vec<u32>,
+    chg_rows: Vec<u32>,
+    mark_col: Vec<bool>,
+    mark_row: Vec<bool>,
+    ai_pos: Vec<u32>,
+    ar_pos: Vec<u32>,
+    /// Updates since construction that took the in-place path (diagnostics).
+    pub in_place_updates: u64,
     // scaled problem data (what the iteration works on)
     p_colptr: Vec<usize>,
     p_rowval: Vec<usize>,
@@ -1598,6 +1648,27 @@ impl StructuredQp {
             ref_e: vec![0.0; m],
             scaled: false,
             mean_p: 0.0,
+            pnorm_d: vec![0.0; n],
+            chg: Vec::with_capacity(data.a.nzval.len()),
+            chg_cols: Vec::with_capacity(n),
+            chg_rows: Vec::with_capacity(m),
+            mark_col: vec![false; n],
+            mark_row: vec![false; m],
+            ai_pos: {
+                let mut v = vec![u32::MAX; data.a.nzval.len()];
+                for (i, &t) in ai_nz.iter().enumerate() {
+                    v[t as usize] = i as u32;
+                }
+                v
+            },
+            ar_pos: {
+                let mut v = vec![u32::MAX; data.a.nzval.len()];
+                for (i, &t) in ar_nz.iter().enumerate() {
+                    v[t as usize] = i as u32;
+                }
+                v
+            },
+            in_place_updates: 0,
             p_colptr: data.p.colptr.clone(),
             p_rowval: data.p.rowval.clone(),
             p_nzval: data.p.nzval.clone(),
@@ -1615,8 +1686,8 @@ impl StructuredQp {
             p_dest,
             reg_dest,
             eq_dest,
-            pairs: PairGroups::new(&pairs_main),
-            pairs_def: PairGroups::new(&pairs_def),
+            pairs: PairGroups::new(&pairs_main, data.a.nzval.len()),
+            pairs_def: PairGroups::new(&pairs_def, data.a.nzval.len()),
             ric_copy,
             ric_single,
             ric_off: false,
@@ -1671,6 +1742,20 @@ impl StructuredQp {
             a_col,
         };
         qp.rescale();
+        let single = (0..m)
+            .filter(|&r| qp.ar_ptr[r + 1] - qp.ar_ptr[r] == 1)
+            .count();
+        tracing::debug!(
+            n,
+            n_eq = me,
+            n_ineq = mi,
+            nnz_p = data.p.nzval.len(),
+            nnz_a = data.a.nzval.len(),
+            single_entry_rows = single,
+            kkt_storage = qp.ldl.m.len(),
+            riccati = qp.ldl.ric.is_some(),
+            "structured QP built"
+        );
         Ok(qp)
     }
 
@@ -1719,6 +1804,113 @@ impl StructuredQp {
             && self.nrm_e.iter().zip(&self.ref_e).all(|(a, b)| ok(*a, *b))
     }
 
+    /// The update of [`QpSolver::update`] when only a few inequality entries of A
+    /// moved (an SQP iteration re-linearises the avoidance rows; q and the
+    /// dynamics stay): if q is unchanged, at most a quarter of A's nonzeros
+    /// changed, none in an equality row, and the column norms of the columns and
+    /// rows they touch still pass the test of [`StructuredQp::scaling_holds`],
+    /// only those entries are rescaled, with their row-wise copies and barrier
+    /// pairs; `b` is rescaled whole. Everything else (D, E, c, P, the base
+    /// matrix) is then what [`StructuredQp::rescale`] would compute, bit for bit.
+    /// Returns `false`, having changed nothing but the marks' scratch, when the
+    /// full update must run.
+    fn update_in_place(&mut self, data: &QpData) -> bool {
+        if !self.scaled
+            || self
+                .q_orig
+                .iter()
+                .zip(&data.q)
+                .any(|(a, b)| a.to_bits() != b.to_bits())
+        {
+            return false;
+        }
+        self.chg.clear();
+        for (t, (a, b)) in self.a_orig.iter().zip(&data.a.nzval).enumerate() {
+            if a.to_bits() != b.to_bits() {
+                self.chg.push(t as u32);
+            }
+        }
+        if self.chg.len() > self.a_orig.len() / 4 {
+            return false;
+        }
+        self.chg_cols.clear();
+        self.chg_rows.clear();
+        for &t in &self.chg {
+            let (j, r) = (self.a_col[t as usize] as usize, self.a_rowval[t as usize]);
+            if r < self.me {
+                // the equalities live in the base matrix and the Riccati plan
+                self.clear_marks();
+                return false;
+            }
+            if !self.mark_col[j] {
+                self.mark_col[j] = true;
+                self.chg_cols.push(j as u32);
+            }
+            if !self.mark_row[r] {
+                self.mark_row[r] = true;
+                self.chg_rows.push(r as u32);
+            }
+        }
+        // the test of `scaling_holds`, on the new norms of the touched columns and rows
+        let ok = |now: f64, r: f64| {
+            if r == 0.0 {
+                now == 0.0
+            } else {
+                now.is_finite() && now <= RESCALE_DRIFT * r && now * RESCALE_DRIFT >= r
+            }
+        };
+        let a_new = &data.a.nzval;
+        let holds = self.chg_cols.iter().all(|&j| {
+            let j = j as usize;
+            let mut v = self.pnorm_d[j];
+            for t in self.a_colptr[j]..self.a_colptr[j + 1] {
+                v = v.max((a_new[t] * self.esc[self.a_rowval[t]] * self.dsc[j]).abs());
+            }
+            ok(v, self.ref_d[j])
+        }) && self.chg_rows.iter().all(|&r| {
+            let r = r as usize;
+            let mut v = 0.0f64;
+            for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
+                let (t, j) = (self.ar_nz[e] as usize, self.ar_col[e] as usize);
+                v = v.max((a_new[t] * self.esc[r] * self.dsc[j]).abs());
+            }
+            ok(v, self.ref_e[r])
+        });
+        self.clear_marks();
+        if !holds {
+            return false;
+        }
+        for &t in &self.chg {
+            let t = t as usize;
+            let (j, r) = (self.a_col[t] as usize, self.a_rowval[t]);
+            self.a_orig[t] = a_new[t];
+            let v = self.a_orig[t] * self.esc[r] * self.dsc[j];
+            self.a_nzval[t] = v;
+            if let Some(p) = self.ai_val.get_mut(self.ai_pos[t] as usize) {
+                *p = v;
+            }
+            if let Some(p) = self.ar_val.get_mut(self.ar_pos[t] as usize) {
+                *p = v;
+            }
+        }
+        self.pairs.refresh_some(&self.a_nzval, &self.chg);
+        self.pairs_def.refresh_some(&self.a_nzval, &self.chg);
+        for (bi, (&b0, &e)) in self.b.iter_mut().zip(self.b_orig.iter().zip(&self.esc)) {
+            *bi = b0 * e;
+        }
+        true
+    }
+
+    /// Clears the marks of [`StructuredQp::update_in_place`].
+    fn clear_marks(&mut self) {
+        for &j in &self.chg_cols {
+            self.mark_col[j as usize] = false;
+        }
+        for &r in &self.chg_rows {
+            self.mark_row[r as usize] = false;
+        }
+    }
+
     /// Ruiz equilibration of the KKT matrix [P Aᵀ; A 0] (as in Clarabel and OSQP):
     /// D and E are refined [`RUIZ_ITERS`] times by the inverse square roots of the
     /// column norms, clamped to [1e-4, 1e4]; then the cost is scaled by
@@ -1752,6 +1944,7 @@ impl StructuredQp {
             self.nrm_d.fill(0.0);
             self.p_col_norms();
             self.mean_p = self.nrm_d.iter().sum::<f64>() / n.max(1) as f64;
+            self.pnorm_d.copy_from_slice(&self.nrm_d);
             self.scaled = true;
         }
         // cost scaling
@@ -2401,11 +2594,15 @@ impl QpSolver for StructuredQp {
         {
             return Err(QpError("structured: data size changed".into()));
         }
-        self.q_orig.copy_from_slice(&data.q);
         self.c_orig = finite_or_zero(data.obj_offset);
-        self.a_orig.copy_from_slice(&data.a.nzval);
         self.b_orig.copy_from_slice(&data.b);
-        self.rescale();
+        if self.update_in_place(data) {
+            self.in_place_updates += 1;
+        } else {
+            self.q_orig.copy_from_slice(&data.q);
+            self.a_orig.copy_from_slice(&data.a.nzval);
+            self.rescale();
+        }
         Ok(())
     }
 
@@ -2426,6 +2623,8 @@ impl QpSolver for StructuredQp {
         let mut since_best = 0u32;
         let mut short = 0u32;
         let mut recentred = false;
+        // whether the current iterate is the best so far and not yet in best_*
+        let mut cur_best = false;
         let status;
         let mut iters = 0u32;
         let mi = self.mi;
@@ -2455,13 +2654,12 @@ impl QpSolver for StructuredQp {
                 "structured IPM"
             );
             let merit = r.pres.max(r.dres / r.dscale).max(gap_rel.min(gap));
-            if merit < best {
+            // A new best is not copied: the step below writes the next iterate into
+            // the best buffers' storage after swapping them (see `cur_best`).
+            cur_best = merit < best;
+            if cur_best {
                 best = merit;
                 since_best = 0;
-                self.best_z.copy_from_slice(&self.z);
-                self.best_y.copy_from_slice(&self.y);
-                self.best_l.copy_from_slice(&self.lam);
-                self.best_s.copy_from_slice(&self.s);
             } else {
                 since_best += 1;
             }
@@ -2546,17 +2744,40 @@ impl QpSolver for StructuredQp {
             // to far below the tolerance at no extra iteration.
             let tau = if self.refine { TAU_LATE } else { TAU };
             let alpha = (tau * amax).min(1.0);
-            for (z, dz) in self.z.iter_mut().zip(&self.dz) {
-                *z += alpha * dz;
-            }
-            for (y, dy) in self.y.iter_mut().zip(&self.dy) {
-                *y += alpha * dy;
-            }
-            for (s, ds) in self.s.iter_mut().zip(&self.ds) {
-                *s = (*s + alpha * ds).max(1e-300);
-            }
-            for (l, dl) in self.lam.iter_mut().zip(&self.dl) {
-                *l = (*l + alpha * dl).max(1e-300);
+            if cur_best {
+                // keep the current (best) iterate: it becomes best_*, and the next
+                // iterate is written over the old best (the same arithmetic as the
+                // in-place step, without copying four vectors per iteration)
+                std::mem::swap(&mut self.z, &mut self.best_z);
+                std::mem::swap(&mut self.y, &mut self.best_y);
+                std::mem::swap(&mut self.s, &mut self.best_s);
+                std::mem::swap(&mut self.lam, &mut self.best_l);
+                for ((z, b), dz) in self.z.iter_mut().zip(&self.best_z).zip(&self.dz) {
+                    *z = b + alpha * dz;
+                }
+                for ((y, b), dy) in self.y.iter_mut().zip(&self.best_y).zip(&self.dy) {
+                    *y = b + alpha * dy;
+                }
+                for ((s, b), ds) in self.s.iter_mut().zip(&self.best_s).zip(&self.ds) {
+                    *s = (b + alpha * ds).max(1e-300);
+                }
+                for ((l, b), dl) in self.lam.iter_mut().zip(&self.best_l).zip(&self.dl) {
+                    *l = (b + alpha * dl).max(1e-300);
+                }
+                cur_best = false;
+            } else {
+                for (z, dz) in self.z.iter_mut().zip(&self.dz) {
+                    *z += alpha * dz;
+                }
+                for (y, dy) in self.y.iter_mut().zip(&self.dy) {
+                    *y += alpha * dy;
+                }
+                for (s, ds) in self.s.iter_mut().zip(&self.ds) {
+                    *s = (*s + alpha * ds).max(1e-300);
+                }
+                for (l, dl) in self.lam.iter_mut().zip(&self.dl) {
+                    *l = (*l + alpha * dl).max(1e-300);
+                }
             }
             // Crawling (CRAWL_STEPS steps in a row shorter than CRAWL_ALPHA, seen when
             // an L1 bound row and its slack's sign row are both nearly active): re-centre
@@ -2577,6 +2798,13 @@ impl QpSolver for StructuredQp {
                 recentred = true;
                 short = 0;
             }
+        }
+        if cur_best {
+            // stopped at a new best before stepping from it
+            self.best_z.copy_from_slice(&self.z);
+            self.best_y.copy_from_slice(&self.y);
+            self.best_l.copy_from_slice(&self.lam);
+            self.best_s.copy_from_slice(&self.s);
         }
         if status == QpStatus::Solved {
             self.best_z.copy_from_slice(&self.z);
@@ -2803,6 +3031,57 @@ mod tests {
     /// LDLᵀ: on the same KKT systems (recorded closed-loop QPs, random barrier
     /// weights over 12 and 20 decades, random right-hand sides) the Riccati
     /// direction must satisfy the unregularised system as well as the generic one.
+    /// The in-place update (a few avoidance entries of A moved) leaves every
+    /// scaled array exactly as the full update does, and it is the path taken by
+    /// most updates of a closed loop.
+    #[test]
+    fn in_place_update_equals_full_update() {
+        let s = scenario("uav_cluttered.toml");
+        let qps = record_qps(&s, 12, 2, 1);
+        let mut st = StructuredQp::new(&qps[0], StructuredOptions::default()).unwrap();
+        let mut checked = 0;
+        for qp in &qps[1..] {
+            let mut full = st.clone();
+            let before = st.in_place_updates;
+            st.update(qp).unwrap();
+            if st.in_place_updates == before {
+                continue;
+            }
+            checked += 1;
+            // the full update on the same state
+            full.c_orig = finite_or_zero(qp.obj_offset);
+            full.b_orig.copy_from_slice(&qp.b);
+            full.q_orig.copy_from_slice(&qp.q);
+            full.a_orig.copy_from_slice(&qp.a.nzval);
+            full.rescale();
+            assert_eq!(full.dsc, st.dsc);
+            assert_eq!(full.esc, st.esc);
+            assert_eq!(full.csc.to_bits(), st.csc.to_bits());
+            assert_eq!(full.a_orig, st.a_orig);
+            assert_eq!(full.a_nzval, st.a_nzval);
+            assert_eq!(full.ai_val, st.ai_val);
+            assert_eq!(full.ar_val, st.ar_val);
+            assert_eq!(full.p_nzval, st.p_nzval);
+            assert_eq!(full.q, st.q);
+            assert_eq!(full.b, st.b);
+            assert_eq!(full.base, st.base);
+            assert_eq!(full.pairs.coef, st.pairs.coef);
+            assert_eq!(full.pairs_def.coef, st.pairs_def.coef);
+            // and the solves agree to the bit
+            full.warm_start_next(false);
+            st.warm_start_next(false);
+            let (a, b) = (full.solve(None), st.solve(None));
+            assert_eq!(a.status, b.status);
+            assert_eq!(a.iterations, b.iterations);
+            assert_eq!(full.solution(), st.solution());
+        }
+        assert!(
+            checked * 2 >= qps.len() - 1,
+            "only {checked} of {} updates were in place",
+            qps.len() - 1
+        );
+    }
+
     #[test]
     fn riccati_kkt_solve_equals_generic() {
         let mut state = 0x2545_f491_4f6c_dd1du64;

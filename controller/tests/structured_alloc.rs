@@ -49,6 +49,15 @@ fn update_and_solve_do_not_allocate() {
         ctl.step(&x, &[], &s.controller.target, Duration::from_secs(5));
         let qp = ctl.problem().qp.clone();
         let mut st = StructuredQp::new(&qp, StructuredOptions::default()).expect("structure");
+        // every 7th inequality entry of A moved a little (the in-place update) and a
+        // lot (the full re-equilibration)
+        let (mut near, mut far) = (qp.clone(), qp.clone());
+        for t in (0..qp.a.nzval.len()).step_by(7) {
+            if qp.a.rowval[t] >= qp.n_eq {
+                near.a.nzval[t] *= 1.01;
+                far.a.nzval[t] *= 3.0;
+            }
+        }
         let before = allocs();
         assert!(before > 0, "the counting allocator is live");
         for _ in 0..3 {
@@ -56,6 +65,13 @@ fn update_and_solve_do_not_allocate() {
             let r = st.solve(Some(Instant::now() + Duration::from_secs(10)));
             assert!(r.status.converged(), "{name}: {:?}", r.status);
         }
+        let in_place = st.in_place_updates;
+        st.update(&near).expect("update");
+        assert_eq!(st.in_place_updates, in_place + 1, "{name}: not in place");
+        st.solve(Some(Instant::now() + Duration::from_secs(10)));
+        st.update(&far).expect("update");
+        assert_eq!(st.in_place_updates, in_place + 1, "{name}: in place");
+        st.solve(Some(Instant::now() + Duration::from_secs(10)));
         let r = st.solve(Some(Instant::now()));
         assert!(r.status.has_iterate());
         let n = allocs() - before;
