@@ -101,9 +101,18 @@
 //!   P dz, A_E dz ≈ 0, A_I dz ≤ 0 and qᵀdz < 0. Both are reported as
 //!   [`QpStatus::Infeasible`].
 //!
+//! # Updates
+//! `update` keeps the Ruiz scaling (D, E, c) while the new data's column norms
+//! stay within a factor 2 of those of the last full equilibration. Between SQP
+//! iterations and steps only a few avoidance entries of A move (a median of 154
+//! of 8159 on the UAV flight) and q stays; then only those entries, their
+//! row-wise copies and their barrier pairs are rescaled, bit-identical to the
+//! full update (`StructuredQp::update_in_place`, tested against it).
+//!
 //! # Allocation
 //! Every buffer is allocated in [`StructuredQp::new`]; `update` and `solve`
-//! do not allocate (tested with a counting global allocator).
+//! do not allocate (tested with a counting global allocator, through both
+//! update paths).
 
 use std::time::Instant;
 
