@@ -928,10 +928,10 @@ pub struct StructuredQp {
     pub in_place_updates: u64,
     // scaled problem data (what the iteration works on)
     p_colptr: Vec<usize>,
-    p_rowval: Vec<usize>,
+    p_rowval: Vec<u32>,
     p_nzval: Vec<f64>,
     a_colptr: Vec<usize>,
-    a_rowval: Vec<usize>,
+    a_rowval: Vec<u32>,
     a_nzval: Vec<f64>,
     q: Vec<f64>,
     b: Vec<f64>,
@@ -1058,6 +1058,13 @@ impl StructuredQp {
         let mi = m - me;
         if data.p.n != n || data.a.n != n || data.a.m != m || data.q.len() != n {
             return Err(QpError("structured: inconsistent dimensions".into()));
+        }
+        // (row indices are stored as u32)
+        if n.max(m) >= u32::MAX as usize {
+            return Err(QpError(format!(
+                "structured: {} variables and {} rows exceed the u32 indices",
+                n, m
+            )));
         }
         let nb = lay.horizon + 1;
         let gblk = nb;
@@ -1679,10 +1686,10 @@ impl StructuredQp {
             },
             in_place_updates: 0,
             p_colptr: data.p.colptr.clone(),
-            p_rowval: data.p.rowval.clone(),
+            p_rowval: data.p.rowval.iter().map(|&r| r as u32).collect(),
             p_nzval: data.p.nzval.clone(),
             a_colptr: data.a.colptr.clone(),
-            a_rowval: data.a.rowval.clone(),
+            a_rowval: data.a.rowval.iter().map(|&r| r as u32).collect(),
             a_nzval: data.a.nzval.clone(),
             q: data.q.clone(),
             b: data.b.clone(),
@@ -1772,7 +1779,7 @@ impl StructuredQp {
     fn p_col_norms(&mut self) {
         for j in 0..self.n {
             for t in self.p_colptr[j]..self.p_colptr[j + 1] {
-                let i = self.p_rowval[t];
+                let i = self.p_rowval[t] as usize;
                 let v = (self.p_orig[t] * self.dsc[i] * self.dsc[j]).abs();
                 self.nrm_d[j] = self.nrm_d[j].max(v);
                 self.nrm_d[i] = self.nrm_d[i].max(v);
@@ -1787,7 +1794,7 @@ impl StructuredQp {
         self.p_col_norms();
         for j in 0..self.n {
             for t in self.a_colptr[j]..self.a_colptr[j + 1] {
-                let i = self.a_rowval[t];
+                let i = self.a_rowval[t] as usize;
                 let v = (self.a_orig[t] * self.esc[i] * self.dsc[j]).abs();
                 self.nrm_d[j] = self.nrm_d[j].max(v);
                 self.nrm_e[i] = self.nrm_e[i].max(v);
@@ -1845,7 +1852,10 @@ impl StructuredQp {
         self.chg_cols.clear();
         self.chg_rows.clear();
         for &t in &self.chg {
-            let (j, r) = (self.a_col[t as usize] as usize, self.a_rowval[t as usize]);
+            let (j, r) = (
+                self.a_col[t as usize] as usize,
+                self.a_rowval[t as usize] as usize,
+            );
             if r < self.me {
                 // the equalities live in the base matrix and the Riccati plan
                 self.clear_marks();
@@ -1873,7 +1883,7 @@ impl StructuredQp {
             let j = j as usize;
             let mut v = self.pnorm_d[j];
             for t in self.a_colptr[j]..self.a_colptr[j + 1] {
-                v = v.max((a_new[t] * self.esc[self.a_rowval[t]] * self.dsc[j]).abs());
+                v = v.max((a_new[t] * self.esc[self.a_rowval[t] as usize] * self.dsc[j]).abs());
             }
             ok(v, self.ref_d[j])
         }) && self.chg_rows.iter().all(|&r| {
@@ -1891,7 +1901,7 @@ impl StructuredQp {
         }
         for &t in &self.chg {
             let t = t as usize;
-            let (j, r) = (self.a_col[t] as usize, self.a_rowval[t]);
+            let (j, r) = (self.a_col[t] as usize, self.a_rowval[t] as usize);
             self.a_orig[t] = a_new[t];
             let v = self.a_orig[t] * self.esc[r] * self.dsc[j];
             self.a_nzval[t] = v;
@@ -1972,11 +1982,11 @@ impl StructuredQp {
         let c = self.csc;
         for j in 0..n {
             for t in self.p_colptr[j]..self.p_colptr[j + 1] {
-                let i = self.p_rowval[t];
+                let i = self.p_rowval[t] as usize;
                 self.p_nzval[t] = c * self.p_orig[t] * self.dsc[i] * self.dsc[j];
             }
             for t in self.a_colptr[j]..self.a_colptr[j + 1] {
-                let i = self.a_rowval[t];
+                let i = self.a_rowval[t] as usize;
                 self.a_nzval[t] = self.a_orig[t] * self.esc[i] * self.dsc[j];
             }
             self.q[j] = c * self.q_orig[j] * self.dsc[j];
@@ -2027,7 +2037,7 @@ impl StructuredQp {
             let zj = z[j];
             let mut acc = 0.0;
             for t in self.p_colptr[j]..self.p_colptr[j + 1] {
-                let i = self.p_rowval[t];
+                let i = self.p_rowval[t] as usize;
                 let v = self.p_nzval[t];
                 if i == j {
                     acc += v * zj;
@@ -2080,7 +2090,7 @@ impl StructuredQp {
         for j in 0..self.n {
             let mut s = 0.0;
             for t in self.a_colptr[j]..self.a_colptr[j + 1] {
-                s += self.a_nzval[t] * v[self.a_rowval[t]];
+                s += self.a_nzval[t] * v[self.a_rowval[t] as usize];
             }
             out[j] = s;
         }
