@@ -1670,20 +1670,8 @@ impl StructuredQp {
             chg_rows: Vec::with_capacity(m),
             mark_col: vec![false; n],
             mark_row: vec![false; m],
-            ai_pos: {
-                let mut v = vec![u32::MAX; data.a.nzval.len()];
-                for (i, &t) in ai_nz.iter().enumerate() {
-                    v[t as usize] = i as u32;
-                }
-                v
-            },
-            ar_pos: {
-                let mut v = vec![u32::MAX; data.a.nzval.len()];
-                for (i, &t) in ar_nz.iter().enumerate() {
-                    v[t as usize] = i as u32;
-                }
-                v
-            },
+            ai_pos: positions(&ai_nz, data.a.nzval.len()),
+            ar_pos: positions(&ar_nz, data.a.nzval.len()),
             in_place_updates: 0,
             p_colptr: data.p.colptr.clone(),
             p_rowval: data.p.rowval.iter().map(|&r| r as u32).collect(),
@@ -1809,15 +1797,15 @@ impl StructuredQp {
     /// Ruiz passes; any other change triggers a full equilibration.
     fn scaling_holds(&mut self) -> bool {
         self.kkt_col_norms();
-        let ok = |now: f64, r: f64| {
-            if r == 0.0 {
-                now == 0.0
-            } else {
-                now.is_finite() && now <= RESCALE_DRIFT * r && now * RESCALE_DRIFT >= r
-            }
-        };
-        self.nrm_d.iter().zip(&self.ref_d).all(|(a, b)| ok(*a, *b))
-            && self.nrm_e.iter().zip(&self.ref_e).all(|(a, b)| ok(*a, *b))
+        self.nrm_d
+            .iter()
+            .zip(&self.ref_d)
+            .all(|(a, b)| norm_holds(*a, *b))
+            && self
+                .nrm_e
+                .iter()
+                .zip(&self.ref_e)
+                .all(|(a, b)| norm_holds(*a, *b))
     }
 
     /// The update of [`QpSolver::update`] when only a few inequality entries of A
@@ -1871,13 +1859,6 @@ impl StructuredQp {
             }
         }
         // the test of `scaling_holds`, on the new norms of the touched columns and rows
-        let ok = |now: f64, r: f64| {
-            if r == 0.0 {
-                now == 0.0
-            } else {
-                now.is_finite() && now <= RESCALE_DRIFT * r && now * RESCALE_DRIFT >= r
-            }
-        };
         let a_new = &data.a.nzval;
         let holds = self.chg_cols.iter().all(|&j| {
             let j = j as usize;
@@ -1885,7 +1866,7 @@ impl StructuredQp {
             for t in self.a_colptr[j]..self.a_colptr[j + 1] {
                 v = v.max((a_new[t] * self.esc[self.a_rowval[t] as usize] * self.dsc[j]).abs());
             }
-            ok(v, self.ref_d[j])
+            norm_holds(v, self.ref_d[j])
         }) && self.chg_rows.iter().all(|&r| {
             let r = r as usize;
             let mut v = 0.0f64;
@@ -1893,7 +1874,7 @@ impl StructuredQp {
                 let (t, j) = (self.ar_nz[e] as usize, self.ar_col[e] as usize);
                 v = v.max((a_new[t] * self.esc[r] * self.dsc[j]).abs());
             }
-            ok(v, self.ref_e[r])
+            norm_holds(v, self.ref_e[r])
         });
         self.clear_marks();
         if !holds {
@@ -2562,6 +2543,45 @@ struct Residuals {
 }
 
 /// `v`, or 0 if it is not finite (an unusable cost constant only loses its scaling role).
+/// Whether a column norm `now` is still equilibrated by the scaling that gave
+/// `r` right after the last full equilibration: within a factor
+/// [`RESCALE_DRIFT`] of it (zero stays zero).
+fn norm_holds(now: f64, r: f64) -> bool {
+    if r == 0.0 {
+        now == 0.0
+    } else {
+        now.is_finite() && now <= RESCALE_DRIFT * r && now * RESCALE_DRIFT >= r
+    }
+}
+
+/// For each of `len` indices, its position in `map` (`u32::MAX`: absent).
+fn positions(map: &[u32], len: usize) -> Vec<u32> {
+    let mut v = vec![u32::MAX; len];
+    for (i, &t) in map.iter().enumerate() {
+        v[t as usize] = i as u32;
+    }
+    v
+}
+
+/// One iterate update x ← (x or `from`) + α d, floored at 1e-300 when
+/// `positive` (s and λ).
+fn advance(x: &mut [f64], from: Option<&[f64]>, d: &[f64], alpha: f64, positive: bool) {
+    match from {
+        Some(b) => {
+            for ((x, b), d) in x.iter_mut().zip(b).zip(d) {
+                let v = b + alpha * d;
+                *x = if positive { v.max(1e-300) } else { v };
+            }
+        }
+        None => {
+            for (x, d) in x.iter_mut().zip(d) {
+                let v = *x + alpha * d;
+                *x = if positive { v.max(1e-300) } else { v };
+            }
+        }
+    }
+}
+
 fn finite_or_zero(v: f64) -> f64 {
     if v.is_finite() { v } else { 0.0 }
 }
@@ -2771,32 +2791,16 @@ impl QpSolver for StructuredQp {
                 std::mem::swap(&mut self.y, &mut self.best_y);
                 std::mem::swap(&mut self.s, &mut self.best_s);
                 std::mem::swap(&mut self.lam, &mut self.best_l);
-                for ((z, b), dz) in self.z.iter_mut().zip(&self.best_z).zip(&self.dz) {
-                    *z = b + alpha * dz;
-                }
-                for ((y, b), dy) in self.y.iter_mut().zip(&self.best_y).zip(&self.dy) {
-                    *y = b + alpha * dy;
-                }
-                for ((s, b), ds) in self.s.iter_mut().zip(&self.best_s).zip(&self.ds) {
-                    *s = (b + alpha * ds).max(1e-300);
-                }
-                for ((l, b), dl) in self.lam.iter_mut().zip(&self.best_l).zip(&self.dl) {
-                    *l = (b + alpha * dl).max(1e-300);
-                }
                 cur_best = false;
+                advance(&mut self.z, Some(&self.best_z), &self.dz, alpha, false);
+                advance(&mut self.y, Some(&self.best_y), &self.dy, alpha, false);
+                advance(&mut self.s, Some(&self.best_s), &self.ds, alpha, true);
+                advance(&mut self.lam, Some(&self.best_l), &self.dl, alpha, true);
             } else {
-                for (z, dz) in self.z.iter_mut().zip(&self.dz) {
-                    *z += alpha * dz;
-                }
-                for (y, dy) in self.y.iter_mut().zip(&self.dy) {
-                    *y += alpha * dy;
-                }
-                for (s, ds) in self.s.iter_mut().zip(&self.ds) {
-                    *s = (*s + alpha * ds).max(1e-300);
-                }
-                for (l, dl) in self.lam.iter_mut().zip(&self.dl) {
-                    *l = (*l + alpha * dl).max(1e-300);
-                }
+                advance(&mut self.z, None, &self.dz, alpha, false);
+                advance(&mut self.y, None, &self.dy, alpha, false);
+                advance(&mut self.s, None, &self.ds, alpha, true);
+                advance(&mut self.lam, None, &self.dl, alpha, true);
             }
             // Crawling (CRAWL_STEPS steps in a row shorter than CRAWL_ALPHA, seen when
             // an L1 bound row and its slack's sign row are both nearly active): re-centre
