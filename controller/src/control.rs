@@ -27,6 +27,12 @@ use crate::qp_structured::{StructuredOptions, StructuredQp};
 /// global minimiser (to the QP tolerance) and a confirming QP would return it.
 const CERT_MARGIN: f64 = 1e-6;
 
+/// Share of the SQP tolerance by which a QP must be able to lower V_N to be
+/// solved to the end ([`QpSolver::stop_at_value_bound`]): the bound is first
+/// order, and was measured to predict the decrease within 20 % (module docs of
+/// [`crate::qp_structured`]), so half the tolerance keeps the SQP's decision.
+const NO_DESCENT_SHARE: f64 = 0.5;
+
 /// Status of one step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Status {
@@ -545,6 +551,11 @@ impl Controller {
             // The last QP (previous SQP iteration, or the previous step: at these sample
             // times the unshifted point is close) is a good interior-point start.
             self.solver.warm_start_next(sqp_iters > 0 || self.has_prev);
+            // A QP that cannot lower V_N by half the tolerance need not be solved:
+            // the current plan is then converged (the usual end of a confirming QP).
+            let v = v_cur.total();
+            self.solver
+                .stop_at_value_bound(v - NO_DESCENT_SHARE * self.sqp_tol * v.abs().max(1e-12));
             let tq = Instant::now();
             let res = self.solver.solve(Some(qp_deadline));
             let dt = tq.elapsed();
@@ -552,6 +563,11 @@ impl Controller {
             sqp_iters += 1;
             qp_iters += res.iterations;
             last_qp = Some(res.status);
+            if res.status == QpStatus::NoDescent {
+                qp_converged += 1;
+                converged = true;
+                break;
+            }
             if res.status.converged() {
                 qp_converged += 1;
                 self.qp_est = if self.qp_est.is_zero() {

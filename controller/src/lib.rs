@@ -81,6 +81,12 @@
 //!   minimises the convex part V_c of V_N over the convex feasible set, and
 //!   V_N ≥ V_c ≥ V_c(plan) = V_N(plan) everywhere (see `CERT_MARGIN` in
 //!   [`control`]). Away from obstacles this halves the QPs per step.
+//!   A QP whose iterate shows a lower bound on its optimal value at most
+//!   ½·`sqp_tol`·|V_N| below the current V_N (a corrected dual objective, see
+//!   [`qp_structured`]) stops there with [`qp::QpStatus::NoDescent`], and the loop
+//!   ends as converged without solving it: the confirming QP, which in the
+//!   replayed UAV flight never lowered V_N by `sqp_tol`, mostly ends at its warm
+//!   start or after one iteration.
 //!
 //! * **Warm start** (Lemma 3 candidate): the previous plan shifted by one step,
 //!   u(N−1) = K(x(N) − x_a) + u_a, θ kept, states re-simulated from x̂. Cold:

@@ -245,6 +245,11 @@ pub enum QpStatus {
     Infeasible,
     /// Numerical failure.
     Failed,
+    /// Stopped early, as asked by [`QpSolver::stop_at_value_bound`]: the iterate
+    /// shows that no feasible point brings the objective (plus `obj_offset`)
+    /// below the bound, to first order in the iterate's residuals (see
+    /// [`crate::qp_structured`]). The iterate itself is not a solution.
+    NoDescent,
 }
 
 impl QpStatus {
@@ -260,6 +265,7 @@ impl QpStatus {
                 | QpStatus::AlmostSolved
                 | QpStatus::MaxIterations
                 | QpStatus::Deadline
+                | QpStatus::NoDescent
         )
     }
 }
@@ -293,6 +299,13 @@ pub trait QpSolver: Send {
     /// sample time), so a backend that can warm start from the last primal–dual
     /// point may do so. Backends without a warm start (Clarabel 0.11) ignore it.
     fn warm_start_next(&mut self, _enable: bool) {}
+    /// Lets the next [`QpSolver::solve`] (that one only) stop with
+    /// [`QpStatus::NoDescent`] as soon as it shows that the QP's optimal value,
+    /// ½zᵀPz + qᵀz + `obj_offset`, is at least `floor`: the caller only needs to
+    /// know that the QP cannot improve its current point by more than a
+    /// tolerance. Backends that cannot tell early (Clarabel 0.11) ignore it and
+    /// solve to their tolerance.
+    fn stop_at_value_bound(&mut self, _floor: f64) {}
 }
 
 /// Settings of the Clarabel backend.

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use common::msg::Obstacle;
 use common::scenario::QpBackend;
-use controller::qp::{ClarabelOptions, ClarabelQp, QpSolver};
+use controller::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
 use controller::qp_structured::{StructuredOptions, StructuredQp};
 use controller::{Controller, Status};
 use nalgebra::{DMatrix, DVector};
@@ -198,8 +198,24 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
             let r = fresh.solve(None);
             assert!(r.status.converged());
             let zf = fresh.solution().to_vec();
+            let of = qp.objective(&zf);
+            if out.last_qp == Some(QpStatus::NoDescent) {
+                // The controller's QP stopped at its value bound (V_N − ½ sqp_tol |V_N|)
+                // instead of solving: the fresh solve must confirm that bound.
+                let tol = s.controller.solver.sqp_tol * out.cost.abs();
+                let v = of + qp.obj_offset;
+                eprintln!(
+                    "{} {backend:?} set {k}: no descent, optimum {v:.9e} vs V_N {:.9e}",
+                    s.name(),
+                    out.cost
+                );
+                assert!(v >= out.cost - tol, "{v} < {} − {tol}", out.cost);
+                let d = ctl.design();
+                x = d.predict(&x, &out.u);
+                continue;
+            }
             let zp = ctl.last_qp_solution().to_vec();
-            let (of, op) = (qp.objective(&zf), qp.objective(&zp));
+            let op = qp.objective(&zp);
             let rel = (of - op).abs() / of.abs().max(1.0);
             // Compare the decisions (u, θ): slack variables with zero cost may be non-unique.
             let lay = &qp.layout;
