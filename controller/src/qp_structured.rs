@@ -88,7 +88,13 @@
 //!   that row (1 + max(|b_r|, |(Az)_r|): a far bound must not loosen the test of
 //!   the dynamics rows), the dual residual is below `tol` relative to the data
 //!   norms, and the duality gap is below `tol` absolute or relative to the whole
-//!   cost including its constant ([`QpData::obj_offset`]).
+//!   cost including its constant ([`QpData::obj_offset`]). The gap is taken
+//!   against the corrected dual objective d̃ of the value bound below, so it is
+//!   sᵀλ − r_pᵀ(y, λ): the plain dual objective adds r_dᵀz, a dual residual at
+//!   its rounding floor (2e-10 relative) times a z measured from the origin
+//!   of the deviation variables, which held hover QPs of the replayed UAV
+//!   flight one iteration short of the test until they stalled as
+//!   `AlmostSolved` (whole flight 2.61 → 2.56 IPM iterations per step).
 //! * The deadline is checked before each iteration; the best iterate so far
 //!   (smallest max of relative residuals and gap) is returned with
 //!   [`QpStatus::Deadline`] (or [`QpStatus::MaxIterations`]).
@@ -205,7 +211,8 @@ const CRAWL_ALPHA: f64 = 0.05;
 const CRAWL_STEPS: u32 = 3;
 /// Fraction to the boundary of the step length.
 const TAU: f64 = 0.99;
-/// Fraction to the boundary once the merit is below [`REFINE_BELOW`].
+/// Fraction to the boundary once the merit is below [`REFINE_BELOW`], and in
+/// every iteration of a warm-started solve.
 const TAU_LATE: f64 = 0.9999;
 /// Largest relative primal residual at which an iterate may prove a value bound
 /// ([`QpSolver::stop_at_value_bound`]).
@@ -2679,7 +2686,8 @@ impl QpSolver for StructuredQp {
         self.ir_floor = false;
         self.ir_stalls = 0;
         self.refine = true;
-        if self.opt.warm_start && self.warm_next && self.has_point {
+        let warm = self.opt.warm_start && self.warm_next && self.has_point;
+        if warm {
             self.warm_point();
         } else {
             self.initial_point();
@@ -2710,10 +2718,11 @@ impl QpSolver for StructuredQp {
                 };
                 break;
             }
-            let gap = (r.pobj - r.dobj).abs();
+            let dcor = r.dobj + r.rdz;
+            let gap = (r.pobj - dcor).abs();
             // relative to the whole cost, constant included (scaled like the objective)
             let c = self.csc * self.c_orig;
-            let gap_rel = gap / 1f64.max((r.pobj + c).abs().min((r.dobj + c).abs()));
+            let gap_rel = gap / 1f64.max((r.pobj + c).abs().min((dcor + c).abs()));
 
             tracing::trace!(
                 iters,
@@ -2744,7 +2753,7 @@ impl QpSolver for StructuredQp {
             if let Some(f) = floor
                 && r.pres <= BOUND_PRES
                 && r.dres <= BOUND_DRES * r.dscale
-                && r.dobj + r.rdz >= f
+                && dcor >= f
             {
                 status = QpStatus::NoDescent;
                 break;
@@ -2821,8 +2830,13 @@ impl QpSolver for StructuredQp {
             let amax = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
             // Fraction to the boundary: 0.99, and 0.9999 in the late iterations, so
             // that the last steps remove the primal residual (it shrinks by 1 − α)
-            // to far below the tolerance at no extra iteration.
-            let tau = if self.refine { TAU_LATE } else { TAU };
+            // to far below the tolerance at no extra iteration, and in every
+            // iteration of a warm start, whose first steps remove the new data's
+            // residual (replayed UAV flight 2.56 → 2.41 IPM iterations per step,
+            // ball-on-plate t1 8.05 → 7.82; cold starts keep 0.99, the robust choice
+            // far from the solution: 0.9999 there changes the N = 150 take-off and
+            // a cold-started flight by < 1 %).
+            let tau = if self.refine || warm { TAU_LATE } else { TAU };
             let alpha = (tau * amax).min(1.0);
             if cur_best {
                 // keep the current (best) iterate: it becomes best_*, and the next
