@@ -555,7 +555,7 @@ impl Controller {
             // the current plan is then converged (the usual end of a confirming QP).
             let v = v_cur.total();
             self.solver
-                .stop_at_value_bound(v - NO_DESCENT_SHARE * self.sqp_tol * v.abs().max(1e-12));
+                .stop_at_value_bound(v - NO_DESCENT_SHARE * self.decrease_tol(v));
             let tq = Instant::now();
             let res = self.solver.solve(Some(qp_deadline));
             let dt = tq.elapsed();
@@ -603,7 +603,7 @@ impl Controller {
                 Some(v) => {
                     let dec = v_cur.total() - v.total();
                     std::mem::swap(&mut self.cur, &mut self.trial);
-                    let small = dec <= self.sqp_tol * v_cur.total().abs().max(1e-12);
+                    let small = dec <= self.decrease_tol(v_cur.total());
                     v_cur = v;
                     improved = true;
                     // The certificate needs the QP solved to its tolerance: an
@@ -683,6 +683,11 @@ impl Controller {
         self.out.qp_time = qp_time;
         self.out.solve_time = t0.elapsed();
         &self.out
+    }
+
+    /// The V_N decrease below which the SQP loop counts as converged at cost `v`.
+    fn decrease_tol(&self, v: f64) -> f64 {
+        self.sqp_tol * v.abs().max(1e-12)
     }
 
     /// Like [`Controller::step`], but starts the SQP loop from `start` (deviation

@@ -2326,8 +2326,7 @@ impl StructuredQp {
             dres: inf_norm(&self.rd),
             dscale: dual_scale(&self.q, &pz, &aty),
             pobj: 0.5 * zpz + qz,
-            dobj: -0.5 * zpz - by,
-            rdz,
+            dobj: -0.5 * zpz - by + rdz,
             by,
             aty_norm: inf_norm(&aty),
         };
@@ -2569,9 +2568,9 @@ struct Residuals {
     dres: f64,
     dscale: f64,
     pobj: f64,
+    /// The corrected dual objective d̃ = −½zᵀPz − bᵀ(y, λ) + r_dᵀz of the module
+    /// docs (the gap test's and the value bound's).
     dobj: f64,
-    /// r_dᵀz: dobj + rdz is the value bound of the module docs.
-    rdz: f64,
     by: f64,
     aty_norm: f64,
 }
@@ -2718,11 +2717,10 @@ impl QpSolver for StructuredQp {
                 };
                 break;
             }
-            let dcor = r.dobj + r.rdz;
-            let gap = (r.pobj - dcor).abs();
+            let gap = (r.pobj - r.dobj).abs();
             // relative to the whole cost, constant included (scaled like the objective)
             let c = self.csc * self.c_orig;
-            let gap_rel = gap / 1f64.max((r.pobj + c).abs().min((dcor + c).abs()));
+            let gap_rel = gap / 1f64.max((r.pobj + c).abs().min((r.dobj + c).abs()));
 
             tracing::trace!(
                 iters,
@@ -2753,7 +2751,7 @@ impl QpSolver for StructuredQp {
             if let Some(f) = floor
                 && r.pres <= BOUND_PRES
                 && r.dres <= BOUND_DRES * r.dscale
-                && dcor >= f
+                && r.dobj >= f
             {
                 status = QpStatus::NoDescent;
                 break;
