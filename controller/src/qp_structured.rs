@@ -956,6 +956,11 @@ pub struct StructuredQp {
     p_colptr: Vec<usize>,
     p_rowval: Vec<u32>,
     p_nzval: Vec<f64>,
+    /// End of each column's off-diagonal entries (`p_colptr[j + 1] − 1` when the
+    /// column ends with its diagonal, as a sorted upper triangle does), so that
+    /// [`StructuredQp::p_mul`] needs no per-entry branch; `None` when some
+    /// column holds its diagonal elsewhere (then the general loop runs).
+    p_offend: Option<Vec<usize>>,
     a_colptr: Vec<usize>,
     a_rowval: Vec<u32>,
     a_nzval: Vec<f64>,
@@ -1019,6 +1024,9 @@ pub struct StructuredQp {
     rd: Vec<f64>,
     rp: Vec<f64>,
     az: Vec<f64>,
+    /// Whether `az` holds A z for the current z (set by the starting points and
+    /// kept by each step, az += α A dz, so that the residuals need no product).
+    az_ok: bool,
     pz: Vec<f64>,
     aty: Vec<f64>,
     dz: Vec<f64>,
@@ -1704,6 +1712,7 @@ impl StructuredQp {
             p_colptr: data.p.colptr.clone(),
             p_rowval: data.p.rowval.iter().map(|&r| r as u32).collect(),
             p_nzval: data.p.nzval.clone(),
+            p_offend: diag_last(&data.p.colptr, &data.p.rowval),
             a_colptr: data.a.colptr.clone(),
             a_rowval: data.a.rowval.iter().map(|&r| r as u32).collect(),
             a_nzval: data.a.nzval.clone(),
@@ -1742,6 +1751,7 @@ impl StructuredQp {
             rd: vec![0.0; n],
             rp: vec![0.0; m],
             az: vec![0.0; m],
+            az_ok: false,
             pz: vec![0.0; n],
             aty: vec![0.0; n],
             dz: vec![0.0; n],
@@ -2043,18 +2053,35 @@ impl StructuredQp {
     /// out = P z (P symmetric, upper triangle stored).
     fn p_mul(&self, z: &[f64], out: &mut [f64]) {
         out.fill(0.0);
-        for j in 0..self.n {
+        let Some(offend) = &self.p_offend else {
+            for j in 0..self.n {
+                let zj = z[j];
+                let mut acc = 0.0;
+                for t in self.p_colptr[j]..self.p_colptr[j + 1] {
+                    let i = self.p_rowval[t] as usize;
+                    let v = self.p_nzval[t];
+                    if i == j {
+                        acc += v * zj;
+                    } else {
+                        out[i] += v * zj;
+                        acc += v * z[i];
+                    }
+                }
+                out[j] += acc;
+            }
+            return;
+        };
+        // the same sums in the same order: off-diagonals, then the diagonal (last)
+        for (j, (w, &oe)) in self.p_colptr.windows(2).zip(offend).enumerate() {
             let zj = z[j];
             let mut acc = 0.0;
-            for t in self.p_colptr[j]..self.p_colptr[j + 1] {
-                let i = self.p_rowval[t] as usize;
-                let v = self.p_nzval[t];
-                if i == j {
-                    acc += v * zj;
-                } else {
-                    out[i] += v * zj;
-                    acc += v * z[i];
-                }
+            for (&i, &v) in self.p_rowval[w[0]..oe].iter().zip(&self.p_nzval[w[0]..oe]) {
+                let i = i as usize;
+                out[i] += v * zj;
+                acc += v * z[i];
+            }
+            if oe < w[1] {
+                acc += self.p_nzval[oe] * zj;
             }
             out[j] += acc;
         }
@@ -2097,12 +2124,13 @@ impl StructuredQp {
 
     /// out = Aᵀ v (v over all rows).
     fn at_mul(&self, v: &[f64], out: &mut [f64]) {
-        for j in 0..self.n {
+        for (o, w) in out[..self.n].iter_mut().zip(self.a_colptr.windows(2)) {
+            let (lo, hi) = (w[0], w[1]);
             let mut s = 0.0;
-            for t in self.a_colptr[j]..self.a_colptr[j + 1] {
-                s += self.a_nzval[t] * v[self.a_rowval[t] as usize];
+            for (&a, &r) in self.a_nzval[lo..hi].iter().zip(&self.a_rowval[lo..hi]) {
+                s += a * v[r as usize];
             }
-            out[j] = s;
+            *o = s;
         }
     }
 
@@ -2270,7 +2298,10 @@ impl StructuredQp {
     fn residuals(&mut self) -> Residuals {
         let me = self.me;
         let mut az = std::mem::take(&mut self.az);
-        self.a_mul(&self.z, &mut az);
+        if !self.az_ok {
+            self.a_mul(&self.z, &mut az);
+            self.az_ok = true;
+        }
         let mut pz = std::mem::take(&mut self.pz);
         self.p_mul(&self.z, &mut pz);
         let mut tm = std::mem::take(&mut self.tm);
@@ -2484,6 +2515,7 @@ impl StructuredQp {
             }
         }
         self.az = az;
+        self.az_ok = true;
     }
 
     /// ‖P z + q + Aᵀ(y, λ)‖∞ relative to 1 + the largest of ‖q‖∞, ‖P z‖∞, ‖Aᵀ(y, λ)‖∞
@@ -2535,6 +2567,7 @@ impl StructuredQp {
             self.lam[i] = -sl;
         }
         self.az = az;
+        self.az_ok = true;
         if self.mi == 0 {
             return;
         }
@@ -2624,6 +2657,25 @@ fn dual_scale(q: &[f64], pz: &[f64], aty: &[f64]) -> f64 {
     1.0 + inf_norm(q).max(inf_norm(pz)).max(inf_norm(aty))
 }
 
+/// For an upper-triangular CSC pattern: the end of each column's off-diagonal
+/// entries, when every column holds its diagonal (if at all) as its last entry
+/// and nowhere else; `None` otherwise.
+fn diag_last(colptr: &[usize], rowval: &[usize]) -> Option<Vec<usize>> {
+    let mut ends = Vec::with_capacity(colptr.len().saturating_sub(1));
+    for (j, w) in colptr.windows(2).enumerate() {
+        let rows = rowval.get(w[0]..w[1])?;
+        let end = match rows.last() {
+            Some(&r) if r == j => w[1] - 1,
+            _ => w[1],
+        };
+        if rows[..end - w[0]].contains(&j) {
+            return None;
+        }
+        ends.push(end);
+    }
+    Some(ends)
+}
+
 /// ‖v‖∞ (NaN entries ignored, as `f64::max` does), in eight independent lanes: the
 /// single-accumulator fold is a serial dependency chain the compiler may not reorder.
 fn inf_norm(v: &[f64]) -> f64 {
@@ -2686,6 +2738,7 @@ impl QpSolver for StructuredQp {
         self.ir_stalls = 0;
         self.refine = true;
         let warm = self.opt.warm_start && self.warm_next && self.has_point;
+        self.az_ok = false;
         if warm {
             self.warm_point();
         } else {
@@ -2854,6 +2907,17 @@ impl QpSolver for StructuredQp {
                 advance(&mut self.y, None, &self.dy, alpha, false);
                 advance(&mut self.s, None, &self.ds, alpha, true);
                 advance(&mut self.lam, None, &self.dl, alpha, true);
+            }
+            // A z of the new iterate: A_I dz is in `tm` from `recover`; add A_E dz
+            // (the next residuals then need no product with A; the drift is a
+            // rounding error per step, far below the tolerances)
+            {
+                let mut tm = std::mem::take(&mut self.tm);
+                self.rows_mul(0, &self.dz, &mut tm[..self.me]);
+                for (a, t) in self.az.iter_mut().zip(&tm) {
+                    *a += alpha * t;
+                }
+                self.tm = tm;
             }
             // Crawling (CRAWL_STEPS steps in a row shorter than CRAWL_ALPHA, seen when
             // an L1 bound row and its slack's sign row are both nearly active): re-centre
@@ -3160,6 +3224,39 @@ mod tests {
             "only {checked} of {} updates were in place",
             qps.len() - 1
         );
+    }
+
+    /// The branch-free P z (off-diagonals, then the diagonal) is the general
+    /// loop's sum in the same order, bit for bit, on the controller's QPs; and
+    /// `diag_last` declines a pattern whose diagonal is not last.
+    #[test]
+    fn p_mul_split_equals_general_loop() {
+        assert_eq!(diag_last(&[0, 1, 3], &[0, 0, 1]), Some(vec![0, 2]));
+        assert_eq!(diag_last(&[0, 0, 1], &[0]), Some(vec![0, 1]));
+        assert_eq!(diag_last(&[0, 2], &[0, 0]), None);
+        let mut checked = 0;
+        for (name, n_obs) in [("uav_cluttered.toml", 8usize), ("ball_plate_t1.toml", 0)] {
+            for qp in record_qps(&scenario(name), 3, n_obs, 2) {
+                let st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
+                assert!(
+                    st.p_offend.is_some(),
+                    "{name}: P is a sorted upper triangle"
+                );
+                let mut general = st.clone();
+                general.p_offend = None;
+                let z: Vec<f64> = (0..st.n)
+                    .map(|j| ((j * 7919) % 101) as f64 / 50.0 - 1.0)
+                    .collect();
+                let (mut a, mut b) = (vec![0.0; st.n], vec![0.0; st.n]);
+                st.p_mul(&z, &mut a);
+                general.p_mul(&z, &mut b);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&a), bits(&b), "{name}");
+                assert!(a.iter().any(|v| *v != 0.0));
+                checked += 1;
+            }
+        }
+        assert!(checked >= 4);
     }
 
     #[test]
