@@ -191,6 +191,7 @@ struct PairView<'a> {
 }
 
 impl<'a> PairView<'a> {
+    #[inline]
     fn new(
         blocks: &[Blk],
         k: usize,
@@ -487,11 +488,13 @@ impl Plan {
                 let t1 = &tnext[b1.toff - b.toff - nt * nt..][..b1.nt * b1.nt];
                 let (nu1, nt1, nr1) = (b1.nu, b1.nt, b1.nr);
                 let ps = &mut self.pf[b.pfoff..b.pfoff + nx * nx];
-                for i in 0..nx {
-                    for i2 in 0..=i {
-                        let v = t1[(nu1 + i2) * nt1 + nu1 + i];
-                        ps[i * nx + i2] = v;
-                        ps[i2 * nx + i] = v;
+                // column i2 of the stored lower triangle is row i2 of P from the
+                // diagonal on (contiguous), and column i2 of P below it
+                for i2 in 0..nx {
+                    let col = &t1[(nu1 + i2) * nt1 + nu1 + i2..(nu1 + i2) * nt1 + nu1 + nx];
+                    ps[i2 * nx + i2..(i2 + 1) * nx].copy_from_slice(col);
+                    for (t, &v) in col.iter().enumerate().skip(1) {
+                        ps[(i2 + t) * nx + i2] = v;
                     }
                 }
                 let cs = &mut self.cf[b.cfoff..b.cfoff + nx * na];
@@ -507,27 +510,36 @@ impl Plan {
                 // nonzero below updates its column of T_k, R rows and globals, in one pass
                 let q = &mut self.q[..nx * nt];
                 let acc = &mut self.qc[..nx];
+                let mut pend = [(0.0, 0usize); 4];
                 for j in 0..nr {
-                    // (the first nonzero sets the column: no per-column memset)
-                    let col = &b.fcsc[b.fcp[j]..b.fcp[j + 1]];
-                    if let Some((&e0, more)) = col.split_first() {
-                        let (i, f) = (b.fent[e0 as usize].0 as usize, fv[e0 as usize]);
-                        for (x, &p) in acc.iter_mut().zip(&ps[i * nx..(i + 1) * nx]) {
-                            *x = p * f;
+                    // column j of P F' = Σ_i F'[i, j] P[i, :] (P symmetric), four rows of P
+                    // per pass over the accumulator
+                    // (the first pass sets the accumulator: no per-column memset call)
+                    let (mut np, mut set) = (0, true);
+                    for &e in &b.fcsc[b.fcp[j]..b.fcp[j + 1]] {
+                        pend[np] = (fv[e as usize], b.fent[e as usize].0 as usize * nx);
+                        np += 1;
+                        if np == 4 {
+                            if set {
+                                comb::<true>(acc, ps, &pend);
+                            } else {
+                                comb::<false>(acc, ps, &pend);
+                            }
+                            (np, set) = (0, false);
                         }
-                        for &e in more {
-                            let (i, f) = (b.fent[e as usize].0 as usize, fv[e as usize]);
-                            for (x, &p) in acc.iter_mut().zip(&ps[i * nx..(i + 1) * nx]) {
-                                *x += p * f;
+                    }
+                    if set {
+                        if np == 0 {
+                            for x in acc.iter_mut() {
+                                *x = 0.0;
                             }
                         }
-                        for (i, &v) in acc.iter().enumerate() {
-                            q[i * nt + j] = v;
-                        }
+                        comb::<true>(acc, ps, &pend[..np]);
                     } else {
-                        for i in 0..nx {
-                            q[i * nt + j] = 0.0;
-                        }
+                        comb::<false>(acc, ps, &pend[..np]);
+                    }
+                    for (i, &v) in acc.iter().enumerate() {
+                        q[i * nt + j] = v;
                     }
                 }
                 for i in 0..nx {
@@ -536,13 +548,20 @@ impl Plan {
                         *d = -c;
                     }
                 }
-                // H̃[j, l] += Σ_i F'[i, l] Q[i, j] for j ≥ l, and −C F' on the globals
-                for (&f, &(i, l, _)) in fv.iter().zip(&b.fent) {
-                    let (i, l) = (i as usize, l as usize);
+                // H̃[j, l] += Σ_i F'[i, l] Q[i, j] for j ≥ l, and −C F' on the globals:
+                // column l of T_k from the rows of Q that F' column l holds, four per pass
+                for l in 0..nr {
                     let dst = &mut tk[l * nt + l..(l + 1) * nt];
-                    for (x, &qv) in dst.iter_mut().zip(&q[i * nt + l..(i + 1) * nt]) {
-                        *x += f * qv;
+                    let mut np = 0;
+                    for &e in &b.fcsc[b.fcp[l]..b.fcp[l + 1]] {
+                        pend[np] = (fv[e as usize], b.fent[e as usize].0 as usize * nt + l);
+                        np += 1;
+                        if np == 4 {
+                            comb::<false>(dst, q, &pend);
+                            np = 0;
+                        }
                     }
+                    comb::<false>(dst, q, &pend[..np]);
                 }
             }
             // closed-form slacks: with w'_i = W_i β_i², v_i = α_i / β_i and the pivot
@@ -840,13 +859,19 @@ impl Plan {
                 for i in 0..nx {
                     self.wb[i] = r[b1.kidx[nu1 + i]];
                 }
+                let mut pend = [(0.0, 0usize); 4];
+                let mut np = 0;
                 for (a, &vg) in fl[nr..].iter().enumerate() {
                     if vg != 0.0 {
-                        for (x, &c) in self.wb[..nx].iter_mut().zip(&cs[a * nx..(a + 1) * nx]) {
-                            *x -= c * vg;
+                        pend[np] = (-vg, a * nx);
+                        np += 1;
+                        if np == 4 {
+                            comb::<false>(&mut self.wb[..nx], cs, &pend);
+                            np = 0;
                         }
                     }
                 }
+                comb::<false>(&mut self.wb[..nx], cs, &pend[..np]);
                 let wa = &self.wa[..nx];
                 let wbv = &mut self.wb[..nx];
                 sub_sym_mul(wbv, ps, wa);
@@ -863,14 +888,64 @@ impl Plan {
 }
 
 /// out −= P w for the symmetric nx × nx P (row-major, so its rows are its
-/// columns), by columns: axpys, no horizontal sums.
+/// columns), by columns, four per pass over `out`: no horizontal sums.
 fn sub_sym_mul(out: &mut [f64], p: &[f64], w: &[f64]) {
     let nx = w.len();
+    let mut pend = [(0.0, 0usize); 4];
+    let mut np = 0;
     for (c, &wc) in w.iter().enumerate() {
         if wc != 0.0 {
-            for (x, &pv) in out.iter_mut().zip(&p[c * nx..(c + 1) * nx]) {
-                *x -= pv * wc;
+            pend[np] = (-wc, c * nx);
+            np += 1;
+            if np == 4 {
+                comb::<false>(out, p, &pend);
+                np = 0;
             }
         }
+    }
+    comb::<false>(out, p, &pend[..np]);
+}
+
+/// dst += Σ_t c_t · src[o_t..o_t + dst.len()] (`SET`: dst = Σ …) for up to four
+/// terms (c_t, o_t), in one pass over `dst` (no terms: `dst` unchanged).
+#[inline(always)]
+fn comb<const SET: bool>(dst: &mut [f64], src: &[f64], terms: &[(f64, usize)]) {
+    let len = dst.len();
+    let sl = |o: usize| &src[o..o + len];
+    let put = |x: &mut f64, v: f64| {
+        if SET {
+            *x = v;
+        } else {
+            *x += v;
+        }
+    };
+    match *terms {
+        [(c0, o0), (c1, o1), (c2, o2), (c3, o3)] => {
+            let (a0, a1, a2, a3) = (sl(o0), sl(o1), sl(o2), sl(o3));
+            for i in 0..len {
+                put(
+                    &mut dst[i],
+                    c0 * a0[i] + c1 * a1[i] + c2 * a2[i] + c3 * a3[i],
+                );
+            }
+        }
+        [(c0, o0), (c1, o1), (c2, o2)] => {
+            let (a0, a1, a2) = (sl(o0), sl(o1), sl(o2));
+            for i in 0..len {
+                put(&mut dst[i], c0 * a0[i] + c1 * a1[i] + c2 * a2[i]);
+            }
+        }
+        [(c0, o0), (c1, o1)] => {
+            let (a0, a1) = (sl(o0), sl(o1));
+            for i in 0..len {
+                put(&mut dst[i], c0 * a0[i] + c1 * a1[i]);
+            }
+        }
+        [(c0, o0)] => {
+            for (x, &a) in dst.iter_mut().zip(sl(o0)) {
+                put(x, c0 * a);
+            }
+        }
+        _ => {}
     }
 }
