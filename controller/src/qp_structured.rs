@@ -1021,6 +1021,9 @@ pub struct StructuredQp {
     ws: Vec<f64>,
     // work
     w: Vec<f64>,
+    /// 1 / s of the current iterate (one division per row and iteration; the
+    /// right-hand sides and the recovery multiply by it).
+    sinv: Vec<f64>,
     rd: Vec<f64>,
     rp: Vec<f64>,
     az: Vec<f64>,
@@ -1748,6 +1751,7 @@ impl StructuredQp {
             wl: vec![0.0; mi],
             ws: vec![0.0; mi],
             w: vec![0.0; mi],
+            sinv: vec![0.0; mi],
             rd: vec![0.0; n],
             rp: vec![0.0; m],
             az: vec![0.0; m],
@@ -2383,21 +2387,21 @@ impl StructuredQp {
         a
     }
 
-    /// dλ and ds from dz for a given r_c (stored in `rc`).
+    /// dλ and ds from dz for a given r_c (stored in `rc`; r_c ⊘ s as r_c ∘ `sinv`).
     fn recover(&mut self) {
         let me = self.me;
         let mut tm = std::mem::take(&mut self.tm);
         self.ai_mul(&self.dz, &mut tm[me..]);
-        for ((((ds, dl), (adz, ri)), w), (rc, s)) in self
+        for ((((ds, dl), (adz, ri)), w), (rc, si)) in self
             .ds
             .iter_mut()
             .zip(self.dl.iter_mut())
             .zip(tm[me..].iter().zip(&self.rp[me..]))
             .zip(&self.w)
-            .zip(self.rc.iter().zip(&self.s))
+            .zip(self.rc.iter().zip(&self.sinv))
         {
             *ds = -ri - adz;
-            *dl = w * (adz + ri) - rc / s;
+            *dl = w * (adz + ri) - rc * si;
         }
         self.tm = tm;
     }
@@ -2406,12 +2410,12 @@ impl StructuredQp {
     fn build_rhs(&mut self) {
         let me = self.me;
         let mut tm = std::mem::take(&mut self.tm);
-        for ((t, (w, rp)), (rc, s)) in tm[me..]
+        for ((t, (w, rp)), (rc, si)) in tm[me..]
             .iter_mut()
             .zip(self.w.iter().zip(&self.rp[me..]))
-            .zip(self.rc.iter().zip(&self.s))
+            .zip(self.rc.iter().zip(&self.sinv))
         {
-            *t = w * rp - rc / s;
+            *t = w * rp - rc * si;
         }
         let mut tz = std::mem::take(&mut self.tz);
         self.ait_mul(&tm[me..], &mut tz);
@@ -2833,8 +2837,14 @@ impl QpSolver for StructuredQp {
                 break;
             }
             iters += 1;
-            for ((w, l), s) in self.w.iter_mut().zip(&self.lam).zip(&self.s) {
-                *w = l / s;
+            for ((w, si), (l, s)) in self
+                .w
+                .iter_mut()
+                .zip(self.sinv.iter_mut())
+                .zip(self.lam.iter().zip(&self.s))
+            {
+                *si = 1.0 / s;
+                *w = l * *si;
             }
             self.assemble_factor();
             // predictor

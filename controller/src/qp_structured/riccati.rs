@@ -170,6 +170,8 @@ pub(super) struct Plan {
     wb: Vec<f64>,
     fl: Vec<f64>,
     dx: Vec<f64>,
+    /// 1 / d of the block's U pivots (contiguous, for the trailing update).
+    du: Vec<f64>,
     /// Per closed-form slack: 1 / S (its pivot); per slack row: g_i = W_i α_i β_i.
     sinv: Vec<f64>,
     sg: Vec<f64>,
@@ -427,6 +429,7 @@ impl Plan {
             wb: vec![0.0; nx_max],
             fl: vec![0.0; nt_max],
             dx: vec![0.0; nr_max],
+            du: vec![0.0; nr_max],
             sinv: vec![0.0; nsl],
             dx2: vec![0.0; max_rows + 1],
             sgrp: vec![(0, 0.0); max_rows],
@@ -675,6 +678,7 @@ impl Plan {
                 ldl.d[kp] = p;
                 let inv = 1.0 / p;
                 ldl.dinv[kp] = inv;
+                self.du[j] = inv;
                 for c in j + 1..nu {
                     let wc = colj[c];
                     if wc == 0.0 {
@@ -692,7 +696,8 @@ impl Plan {
                 let len = nt - c;
                 let dst = &mut right[(c - nu) * nt + c..(c - nu + 1) * nt];
                 let col = |j: usize| &left[j * nt + c..j * nt + nt];
-                let fac = |j: usize| left[j * nt + c] * ldl.dinv[b.kidx[j]];
+                let du = &self.du[..nu];
+                let fac = |j: usize| left[j * nt + c] * du[j];
                 let mut j = 0;
                 while j + 4 <= nu {
                     let pend = [0, 1, 2, 3].map(|t| (fac(j + t), (j + t) * nt + c));
@@ -710,7 +715,7 @@ impl Plan {
                 }
             }
             for j in 0..nu {
-                let inv = ldl.dinv[b.kidx[j]];
+                let inv = self.du[j];
                 for v in &mut left[j * nt + j + 1..(j + 1) * nt] {
                     *v *= inv;
                 }
