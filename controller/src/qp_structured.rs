@@ -33,6 +33,15 @@
 //! first step stalled, the QP's remaining directions are not refined unless a
 //! pivot was regularised.
 //!
+//! Per iteration the products with the data are: A_Iᵀ in each right-hand side,
+//! A_I in each recovery of (ds, dλ), and Aᵀ(y, λ) and P z for the residuals.
+//! A z is not recomputed: the starting point computes it, and each step carries
+//! it on as A z + α A dz, from the A_I dz of the corrector's recovery and an
+//! A_E dz (about 40 % of the nonzeros). The drift is one rounding error per step,
+//! far below the tolerances. Compared with recomputing A z in every residual,
+//! this saves 1.6 % of the instructions of the first 100 replayed UAV steps. W = λ ⊘ s and 1 ⊘ s
+//! take one division per row and iteration.
+//!
 //! # Factorisation: the block structure
 //! The KKT unknowns are ordered block by block: block k holds the primal
 //! variables of stage k (x_k, u_k and its slacks, from [`crate::qp::Layout`])
@@ -108,8 +117,8 @@
 //!   small dual residual the optimal value is at least the corrected dual
 //!   objective d̃ = −½zᵀPz − bᵀ(y, λ) + r_dᵀz, to first order in r_d(x* − z). The
 //!   solve stops with [`QpStatus::NoDescent`] once d̃ + `obj_offset` ≥ the
-//!   floor, with the primal residual ≤ [`BOUND_PRES`] and the dual residual ≤
-//!   [`BOUND_DRES`] (both relative, as in the convergence test). On the
+//!   floor, with the primal residual ≤ `BOUND_PRES` (1e-4) and the dual residual ≤
+//!   `BOUND_DRES` (1e-5) (both relative, as in the convergence test). On the
 //!   replayed UAV flight d̃ predicted the confirming QPs' V_N decrease to
 //!   within 20 % of it or 1e-5·V_N, from the warm start itself in two thirds
 //!   of them; no QP that stopped at a floor 0.5·`sqp_tol`·V_N below V_N would

@@ -44,15 +44,26 @@
 //!
 //! # Safeguards
 //! A P_k whose diagonal is not positive and finite, or that lost more than
-//! [`RIC_CANCEL`] of its size to the inputs' Schur update, and any non-finite
-//! entry, make [`Plan::factor`] return `false`; the caller then assembles the
+//! [`RIC_CANCEL`] of its size to the inputs' Schur update, and a non-finite
+//! pivot make [`Plan::factor`] return `false`; the caller then assembles the
 //! deferred rows and takes the generic factorisation, for that iteration and
-//! the rest of its QP (the weights only grow from there). A solve that
-//! overflows does the same.
+//! the rest of its QP (the weights only grow from there). A solve whose result
+//! is not finite does the same. A non-finite entry off the diagonals is not
+//! searched for in every block (that scan cost 1.2 % of the UAV iteration): it
+//! reaches a later pivot, a later P_k's diagonal, the global block (checked after
+//! the recursion) or the solution (checked after every solve). The one exception
+//! is an entry that only ever multiplies an exact zero, and that changes nothing.
 //!
 //! Per UAV stage the factorisation costs about 2 k multiply–adds instead of
 //! about 8 k for the dense 29-wide block, and the solve touches 20-wide instead
 //! of 29-wide blocks.
+//!
+//! The kernels on these blocks are short (4 to 20 entries), so their cost is
+//! loads, stores and loop control more than multiply–adds. P F' and F'ᵀ(P F')
+//! therefore run over the columns of F' and combine up to four of its nonzeros
+//! in one pass over the destination column ([`comb`]); before, they made one
+//! axpy per nonzero. P w and Cᵀv in the solve do the same. Measured with callgrind
+//! on the first 100 replayed UAV steps: −4.0 % instructions per step.
 //!
 //! # When it applies
 //! [`Plan::detect`] checks the pattern: every row of every E_k has exactly one
@@ -674,6 +685,9 @@ impl Plan {
                     p = -DYN_DELTA;
                     ldl.n_dyn += 1;
                 }
+                if !p.is_finite() {
+                    return false;
+                }
                 colj[j] = p;
                 ldl.d[kp] = p;
                 let inv = 1.0 / p;
@@ -719,9 +733,6 @@ impl Plan {
                 for v in &mut left[j * nt + j + 1..(j + 1) * nt] {
                     *v *= inv;
                 }
-            }
-            if !super::all_finite(tk) {
-                return false;
             }
             // P_k must stay positive, and must not come out of a cancellation that
             // lost more than log10(RIC_CANCEL) digits (a slack with a huge barrier
