@@ -302,19 +302,84 @@ fn dot2(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
-/// colj ← colj − Σ_t w_t · src\[o_t..o_t + len\] for the four pending (w_t, o_t).
+/// dst ← (`SET`: 0, else dst) + Σ_t c_t · src\[o_t..o_t + dst.len()\] over the
+/// terms (c_t, o_t), four per pass over `dst`: the one kernel of the dense
+/// updates (the rank updates of the stage blocks, the Riccati products). The
+/// vectors here are 4 to 20 entries long, so a pass (loads, stores, loop
+/// control) costs more than its multiply–adds.
 #[inline(always)]
-fn axpy4(colj: &mut [f64], src: &[f64], pend: &[(f64, usize); 4], len: usize) {
-    let colj = &mut colj[..len];
-    let [(w0, o0), (w1, o1), (w2, o2), (w3, o3)] = *pend;
-    let (a0, a1, a2, a3) = (
-        &src[o0..o0 + len],
-        &src[o1..o1 + len],
-        &src[o2..o2 + len],
-        &src[o3..o3 + len],
-    );
-    for i in 0..len {
-        colj[i] -= w0 * a0[i] + w1 * a1[i] + w2 * a2[i] + w3 * a3[i];
+fn comb_terms<const SET: bool>(
+    dst: &mut [f64],
+    src: &[f64],
+    terms: impl IntoIterator<Item = (f64, usize)>,
+) {
+    let mut pend = [(0.0, 0usize); 4];
+    let (mut np, mut first) = (0, SET);
+    for t in terms {
+        pend[np] = t;
+        np += 1;
+        if np == 4 {
+            if first {
+                comb::<true>(dst, src, &pend);
+            } else {
+                comb::<false>(dst, src, &pend);
+            }
+            (np, first) = (0, false);
+        }
+    }
+    if first {
+        if np == 0 {
+            for x in dst.iter_mut() {
+                *x = 0.0;
+            }
+        }
+        comb::<true>(dst, src, &pend[..np]);
+    } else {
+        comb::<false>(dst, src, &pend[..np]);
+    }
+}
+
+/// dst += Σ_t c_t · src\[o_t..o_t + dst.len()\] (`SET`: dst = Σ …) for up to four
+/// terms (c_t, o_t), in one pass over `dst` (no terms: `dst` unchanged).
+#[inline(always)]
+fn comb<const SET: bool>(dst: &mut [f64], src: &[f64], terms: &[(f64, usize)]) {
+    let len = dst.len();
+    let sl = |o: usize| &src[o..o + len];
+    let put = |x: &mut f64, v: f64| {
+        if SET {
+            *x = v;
+        } else {
+            *x += v;
+        }
+    };
+    match *terms {
+        [(c0, o0), (c1, o1), (c2, o2), (c3, o3)] => {
+            let (a0, a1, a2, a3) = (sl(o0), sl(o1), sl(o2), sl(o3));
+            for i in 0..len {
+                put(
+                    &mut dst[i],
+                    c0 * a0[i] + c1 * a1[i] + c2 * a2[i] + c3 * a3[i],
+                );
+            }
+        }
+        [(c0, o0), (c1, o1), (c2, o2)] => {
+            let (a0, a1, a2) = (sl(o0), sl(o1), sl(o2));
+            for i in 0..len {
+                put(&mut dst[i], c0 * a0[i] + c1 * a1[i] + c2 * a2[i]);
+            }
+        }
+        [(c0, o0), (c1, o1)] => {
+            let (a0, a1) = (sl(o0), sl(o1));
+            for i in 0..len {
+                put(&mut dst[i], c0 * a0[i] + c1 * a1[i]);
+            }
+        }
+        [(c0, o0)] => {
+            for (x, &a) in dst.iter_mut().zip(sl(o0)) {
+                put(x, c0 * a);
+            }
+        }
+        _ => {}
     }
 }
 
@@ -397,28 +462,12 @@ impl BlockLdl {
         for j in 0..n {
             let (done, rest) = m.split_at_mut(j * n);
             let colj = &mut rest[j..n];
-            let len = colj.len();
-            // pending (weight, column start) of up to four nonzero L[j, k]
-            let mut pend = [(0.0f64, 0usize); 4];
-            let mut np = 0;
-            for k in 0..j {
+            // colj −= Σ_k L[j, k] d_k L[j.., k] over the nonzero L[j, k]
+            let terms = (0..j).filter_map(|k| {
                 let ljk = done[k * n + j];
-                if ljk == 0.0 {
-                    continue;
-                }
-                pend[np] = (ljk * d[k], k * n + j);
-                np += 1;
-                if np == 4 {
-                    axpy4(colj, done, &pend, len);
-                    np = 0;
-                }
-            }
-            for &(w, o) in &pend[..np] {
-                let c = &done[o..o + len];
-                for i in 0..len {
-                    colj[i] -= w * c[i];
-                }
-            }
+                (ljk != 0.0).then(|| (-(ljk * d[k]), k * n + j))
+            });
+            comb_terms::<false>(colj, done, terms);
             let mut p = colj[0];
             if signs[j] > 0 {
                 if p <= DYN_EPS {

@@ -61,7 +61,7 @@
 //! The kernels on these blocks are short (4 to 20 entries), so their cost is
 //! loads, stores and loop control more than multiply–adds. P F' and F'ᵀ(P F')
 //! therefore run over the columns of F' and combine up to four of its nonzeros
-//! in one pass over the destination column ([`comb`]); before, they made one
+//! in one pass over the destination column (the parent's `comb_terms`); before, they made one
 //! axpy per nonzero. P w and Cᵀv in the solve do the same. Measured with callgrind
 //! on the first 100 replayed UAV steps: −4.0 % instructions per step.
 //!
@@ -524,34 +524,14 @@ impl Plan {
                 // nonzero below updates its column of T_k, R rows and globals, in one pass
                 let q = &mut self.q[..nx * nt];
                 let acc = &mut self.qc[..nx];
-                let mut pend = [(0.0, 0usize); 4];
                 for j in 0..nr {
                     // column j of P F' = Σ_i F'[i, j] P[i, :] (P symmetric), four rows of P
-                    // per pass over the accumulator
-                    // (the first pass sets the accumulator: no per-column memset call)
-                    let (mut np, mut set) = (0, true);
-                    for &e in &b.fcsc[b.fcp[j]..b.fcp[j + 1]] {
-                        pend[np] = (fv[e as usize], b.fent[e as usize].0 as usize * nx);
-                        np += 1;
-                        if np == 4 {
-                            if set {
-                                comb::<true>(acc, ps, &pend);
-                            } else {
-                                comb::<false>(acc, ps, &pend);
-                            }
-                            (np, set) = (0, false);
-                        }
-                    }
-                    if set {
-                        if np == 0 {
-                            for x in acc.iter_mut() {
-                                *x = 0.0;
-                            }
-                        }
-                        comb::<true>(acc, ps, &pend[..np]);
-                    } else {
-                        comb::<false>(acc, ps, &pend[..np]);
-                    }
+                    // per pass over the accumulator (the first pass sets it)
+                    let col = &b.fcsc[b.fcp[j]..b.fcp[j + 1]];
+                    let terms = col
+                        .iter()
+                        .map(|&e| (fv[e as usize], b.fent[e as usize].0 as usize * nx));
+                    super::comb_terms::<true>(acc, ps, terms);
                     for (i, &v) in acc.iter().enumerate() {
                         q[i * nt + j] = v;
                     }
@@ -566,16 +546,11 @@ impl Plan {
                 // column l of T_k from the rows of Q that F' column l holds, four per pass
                 for l in 0..nr {
                     let dst = &mut tk[l * nt + l..(l + 1) * nt];
-                    let mut np = 0;
-                    for &e in &b.fcsc[b.fcp[l]..b.fcp[l + 1]] {
-                        pend[np] = (fv[e as usize], b.fent[e as usize].0 as usize * nt + l);
-                        np += 1;
-                        if np == 4 {
-                            comb::<false>(dst, q, &pend);
-                            np = 0;
-                        }
-                    }
-                    comb::<false>(dst, q, &pend[..np]);
+                    let col = &b.fcsc[b.fcp[l]..b.fcp[l + 1]];
+                    let terms = col
+                        .iter()
+                        .map(|&e| (fv[e as usize], b.fent[e as usize].0 as usize * nt + l));
+                    super::comb_terms::<false>(dst, q, terms);
                 }
             }
             // closed-form slacks: with w'_i = W_i β_i², v_i = α_i / β_i and the pivot
@@ -707,26 +682,10 @@ impl Plan {
             }
             let (left, right) = tk.split_at_mut(nu * nt);
             for c in nu..nt {
-                let len = nt - c;
                 let dst = &mut right[(c - nu) * nt + c..(c - nu + 1) * nt];
-                let col = |j: usize| &left[j * nt + c..j * nt + nt];
                 let du = &self.du[..nu];
-                let fac = |j: usize| left[j * nt + c] * du[j];
-                let mut j = 0;
-                while j + 4 <= nu {
-                    let pend = [0, 1, 2, 3].map(|t| (fac(j + t), (j + t) * nt + c));
-                    super::axpy4(dst, left, &pend, len);
-                    j += 4;
-                }
-                while j < nu {
-                    let f = fac(j);
-                    if f != 0.0 {
-                        for (x, &w) in dst.iter_mut().zip(col(j)) {
-                            *x -= w * f;
-                        }
-                    }
-                    j += 1;
-                }
+                let terms = (0..nu).map(|j| (-(left[j * nt + c] * du[j]), j * nt + c));
+                super::comb_terms::<false>(dst, left, terms);
             }
             for j in 0..nu {
                 let inv = self.du[j];
@@ -875,19 +834,12 @@ impl Plan {
                 for i in 0..nx {
                     self.wb[i] = r[b1.kidx[nu1 + i]];
                 }
-                let mut pend = [(0.0, 0usize); 4];
-                let mut np = 0;
-                for (a, &vg) in fl[nr..].iter().enumerate() {
-                    if vg != 0.0 {
-                        pend[np] = (-vg, a * nx);
-                        np += 1;
-                        if np == 4 {
-                            comb::<false>(&mut self.wb[..nx], cs, &pend);
-                            np = 0;
-                        }
-                    }
-                }
-                comb::<false>(&mut self.wb[..nx], cs, &pend[..np]);
+                let terms = fl[nr..]
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, vg)| **vg != 0.0)
+                    .map(|(a, &vg)| (-vg, a * nx));
+                super::comb_terms::<false>(&mut self.wb[..nx], cs, terms);
                 let wa = &self.wa[..nx];
                 let wbv = &mut self.wb[..nx];
                 sub_sym_mul(wbv, ps, wa);
@@ -907,61 +859,10 @@ impl Plan {
 /// columns), by columns, four per pass over `out`: no horizontal sums.
 fn sub_sym_mul(out: &mut [f64], p: &[f64], w: &[f64]) {
     let nx = w.len();
-    let mut pend = [(0.0, 0usize); 4];
-    let mut np = 0;
-    for (c, &wc) in w.iter().enumerate() {
-        if wc != 0.0 {
-            pend[np] = (-wc, c * nx);
-            np += 1;
-            if np == 4 {
-                comb::<false>(out, p, &pend);
-                np = 0;
-            }
-        }
-    }
-    comb::<false>(out, p, &pend[..np]);
-}
-
-/// dst += Σ_t c_t · src[o_t..o_t + dst.len()] (`SET`: dst = Σ …) for up to four
-/// terms (c_t, o_t), in one pass over `dst` (no terms: `dst` unchanged).
-#[inline(always)]
-fn comb<const SET: bool>(dst: &mut [f64], src: &[f64], terms: &[(f64, usize)]) {
-    let len = dst.len();
-    let sl = |o: usize| &src[o..o + len];
-    let put = |x: &mut f64, v: f64| {
-        if SET {
-            *x = v;
-        } else {
-            *x += v;
-        }
-    };
-    match *terms {
-        [(c0, o0), (c1, o1), (c2, o2), (c3, o3)] => {
-            let (a0, a1, a2, a3) = (sl(o0), sl(o1), sl(o2), sl(o3));
-            for i in 0..len {
-                put(
-                    &mut dst[i],
-                    c0 * a0[i] + c1 * a1[i] + c2 * a2[i] + c3 * a3[i],
-                );
-            }
-        }
-        [(c0, o0), (c1, o1), (c2, o2)] => {
-            let (a0, a1, a2) = (sl(o0), sl(o1), sl(o2));
-            for i in 0..len {
-                put(&mut dst[i], c0 * a0[i] + c1 * a1[i] + c2 * a2[i]);
-            }
-        }
-        [(c0, o0), (c1, o1)] => {
-            let (a0, a1) = (sl(o0), sl(o1));
-            for i in 0..len {
-                put(&mut dst[i], c0 * a0[i] + c1 * a1[i]);
-            }
-        }
-        [(c0, o0)] => {
-            for (x, &a) in dst.iter_mut().zip(sl(o0)) {
-                put(x, c0 * a);
-            }
-        }
-        _ => {}
-    }
+    let terms = w
+        .iter()
+        .enumerate()
+        .filter(|(_, wc)| **wc != 0.0)
+        .map(|(c, &wc)| (-wc, c * nx));
+    super::comb_terms::<false>(out, p, terms);
 }
