@@ -26,7 +26,9 @@
 //! (every s_i, λ_i ≥ √μ). The
 //! static regularisation δ (1e-11, on the equilibrated matrix) and a dynamic
 //! one on tiny pivots keep the LDLᵀ without pivoting stable (a quasi-definite matrix is strongly
-//! factorisable, Vanderbei 1995); up to three steps of iterative refinement
+//! factorisable, Vanderbei 1995); late in a solve, up to three steps of iterative
+//! refinement of the corrector's direction (the predictor's only sets σ; it is
+//! refined only after a dynamic regularisation)
 //! against the unregularised matrix remove the bias of δ, stopping early once a
 //! step no longer halves the residual (late in a solve it sits at its rounding
 //! floor) and undoing a step that grew it; after two directions of a QP whose
@@ -2278,8 +2280,19 @@ impl StructuredQp {
         self.pz = pz;
     }
 
-    /// Solves K [dz; dy] = [rhs_z; rhs_y] with refinement.
-    fn kkt_solve(&mut self) {
+    /// Solves K [dz; dy] = [rhs_z; rhs_y], with refinement when `refine_ok` and
+    /// the solve's state allow it (the `refine` flag: late iterations only); a dynamically
+    /// regularised pivot is refined away in every direction.
+    ///
+    /// The predictor passes `refine_ok = false`: its direction only sets the
+    /// centring σ and the second-order term of the corrector, and an
+    /// unrefined one changed neither enough to matter (replayed UAV flight:
+    /// 2.41 IPM iterations per step either way, steps with 1/2/3 QPs
+    /// 8318/4680/3 → 8316/4682/3; ball-on-plate t1 7.79 either way), while the
+    /// refinement's residual check alone is a KKT product per direction
+    /// (callgrind, 300-step UAV window: 6.79 → 6.62 G instructions, −2.6 %;
+    /// ball-on-plate t1 −3.0 %).
+    fn kkt_solve(&mut self, refine_ok: bool) {
         let (n, me) = (self.n, self.me);
         self.load_rhs();
         self.ldl.solve(&mut self.kv);
@@ -2295,7 +2308,7 @@ impl StructuredQp {
         for r in 0..me {
             self.dy[r] = self.kv[self.kpos[n + r]];
         }
-        if (!self.refine || self.ir_floor) && self.ldl.n_dyn == 0 {
+        if (!refine_ok || !self.refine || self.ir_floor) && self.ldl.n_dyn == 0 {
             return;
         }
         let rn = inf_norm(&self.rhs_z).max(inf_norm(&self.rhs_y));
@@ -2618,7 +2631,7 @@ impl StructuredQp {
         self.rhs_y.copy_from_slice(&self.b[..me]);
         self.tm = tm;
         self.tz = tz;
-        self.kkt_solve();
+        self.kkt_solve(true);
         self.z.copy_from_slice(&self.dz);
         self.y.copy_from_slice(&self.dy);
         let mut az = std::mem::take(&mut self.az);
@@ -2910,7 +2923,7 @@ impl QpSolver for StructuredQp {
                 *rc = s * l;
             }
             self.build_rhs();
-            self.kkt_solve();
+            self.kkt_solve(false);
             // dual infeasibility: a recession direction
             if self.check_dual_infeasible() {
                 status = QpStatus::Infeasible;
@@ -2944,7 +2957,7 @@ impl QpSolver for StructuredQp {
                 *rc = s * l + da * la - smu;
             }
             self.build_rhs();
-            self.kkt_solve();
+            self.kkt_solve(true);
             self.recover();
             let amax = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
             // Fraction to the boundary: 0.99, and 0.9999 in the late iterations, so
@@ -3364,8 +3377,7 @@ mod tests {
                         q.assemble_factor();
                         q.rhs_z.copy_from_slice(&rz);
                         q.rhs_y.copy_from_slice(&ry);
-                        q.refine = false;
-                        q.kkt_solve();
+                        q.kkt_solve(false);
                     }
                     if trial < 3 {
                         assert!(ric.ldl.ric_active, "{name} trial {trial}: fell back");
