@@ -26,10 +26,10 @@
 //! (every s_i, λ_i ≥ √μ). The
 //! static regularisation δ (1e-11, on the equilibrated matrix) and a dynamic
 //! one on tiny pivots keep the LDLᵀ without pivoting stable (a quasi-definite matrix is strongly
-//! factorisable, Vanderbei 1995); late in a solve, up to three steps of iterative
-//! refinement of the corrector's direction (the predictor's only sets σ; it is
-//! refined only after a dynamic regularisation)
-//! against the unregularised matrix remove the bias of δ, stopping early once a
+//! factorisable, Vanderbei 1995); late in a solve (merit below 1e-4), up to three
+//! steps of iterative refinement against the unregularised matrix remove the bias
+//! of δ from the corrector's direction (the predictor's direction only sets σ, and
+//! is refined only after a dynamic regularisation), stopping early once a
 //! step no longer halves the residual (late in a solve it sits at its rounding
 //! floor) and undoing a step that grew it; after two directions of a QP whose
 //! first step stalled, the QP's remaining directions are not refined unless a
