@@ -2291,7 +2291,7 @@ impl StructuredQp {
     /// 8318/4680/3 → 8316/4682/3; ball-on-plate t1 7.79 either way), while the
     /// refinement's residual check alone is a KKT product per direction
     /// (callgrind, 300-step UAV window: 6.79 → 6.62 G instructions, −2.6 %;
-    /// ball-on-plate t1 −3.0 %).
+    /// ball-on-plate t1 −3.1 %).
     fn kkt_solve(&mut self, refine_ok: bool) {
         let (n, me) = (self.n, self.me);
         self.load_rhs();
