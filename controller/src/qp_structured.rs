@@ -1108,7 +1108,7 @@ pub struct StructuredQp {
     rc: Vec<f64>,
     /// Iterative-refinement steps taken in the last solve (diagnostics).
     pub ir_steps: u32,
-    /// Whether the KKT solves are refined (late iterations, where W is badly scaled).
+    /// Whether the corrector's KKT solves are refined (late iterations, where W is badly scaled).
     refine: bool,
     /// Warm start the next solve (set by [`QpSolver::warm_start_next`]).
     warm_next: bool,
@@ -2280,11 +2280,12 @@ impl StructuredQp {
         self.pz = pz;
     }
 
-    /// Solves K [dz; dy] = [rhs_z; rhs_y], with refinement when `refine_ok` and
-    /// the solve's state allow it (the `refine` flag: late iterations only); a dynamically
+    /// Solves K [dz; dy] = [rhs_z; rhs_y], refined when the caller asks for it
+    /// (`refine`) and the QP has not hit its refinement floor; a dynamically
     /// regularised pivot is refined away in every direction.
     ///
-    /// The predictor passes `refine_ok = false`: its direction only sets the
+    /// The corrector passes the solve's `refine` flag (late iterations only), the
+    /// starting point `true`, and the predictor `false`: its direction only sets the
     /// centring σ and the second-order term of the corrector, and an
     /// unrefined one changed neither enough to matter (replayed UAV flight:
     /// 2.41 IPM iterations per step either way, steps with 1/2/3 QPs
@@ -2292,7 +2293,7 @@ impl StructuredQp {
     /// refinement's residual check alone is a KKT product per direction
     /// (callgrind, 300-step UAV window: 6.79 → 6.62 G instructions, −2.6 %;
     /// ball-on-plate t1 −3.1 %).
-    fn kkt_solve(&mut self, refine_ok: bool) {
+    fn kkt_solve(&mut self, refine: bool) {
         let (n, me) = (self.n, self.me);
         self.load_rhs();
         self.ldl.solve(&mut self.kv);
@@ -2308,7 +2309,7 @@ impl StructuredQp {
         for r in 0..me {
             self.dy[r] = self.kv[self.kpos[n + r]];
         }
-        if (!refine_ok || !self.refine || self.ir_floor) && self.ldl.n_dyn == 0 {
+        if (!refine || self.ir_floor) && self.ldl.n_dyn == 0 {
             return;
         }
         let rn = inf_norm(&self.rhs_z).max(inf_norm(&self.rhs_y));
@@ -2957,7 +2958,7 @@ impl QpSolver for StructuredQp {
                 *rc = s * l + da * la - smu;
             }
             self.build_rhs();
-            self.kkt_solve(true);
+            self.kkt_solve(self.refine);
             self.recover();
             let amax = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
             // Fraction to the boundary: 0.99, and 0.9999 in the late iterations, so
