@@ -44,6 +44,46 @@
 //! this saves 1.6 % of the instructions of the first 100 replayed UAV steps. W = λ ⊘ s and 1 ⊘ s
 //! take one division per row and iteration.
 //!
+//! # Active-set start (warm solves)
+//! Between the QPs of one closed loop the optimal active set rarely changes, and
+//! an interior-point method cannot exploit that: even from the last solution it
+//! needs two or more iterations to bring s∘λ back to zero. So a warm-started
+//! solve first guesses that the last solution's active set 𝒜 = {i : λ_i > s_i}
+//! still holds, in the manner of a primal–dual active-set method (Hintermüller,
+//! Ito & Kunisch 2002; Bergounioux, Ito & Kunisch 1999):
+//!
+//! 1. Hold the rows of 𝒜 as equalities and drop the others (λ_i = 0). This is
+//!    the Newton step above with r_c = 0, s = 0 on 𝒜, λ = 0 off 𝒜 and the
+//!    weights W_i = 1e8 on 𝒜 and 1e-8 off it. The same assembly and
+//!    factorisation are used, so the Riccati path applies. Repeating the step
+//!    with the same factorisation (λ_𝒜 += W (A_𝒜 dz + r_𝒜)) is a multiplier
+//!    iteration. Its fixed point is the exact KKT point of the equality-constrained
+//!    QP: the step's dual residual is −A_offᵀ W_off A_off dz, and each step
+//!    contracts the primal residual by ≈ h / (h + W) for a curvature h. It counts
+//!    as settled at a relative primal residual ≤ 0.1·tol and a dual one
+//!    ≤ 1e-3·tol. A guess that does not settle within four solves is inconsistent
+//!    (more active rows than the QP can meet at once) or degenerate (a direction
+//!    held only by W_off).
+//! 2. Update the guess from the signs: an active row with λ_i < −tol leaves, an
+//!    inactive row violated by more than tol (row-relative) joins. Then
+//!    refactorise, at most 8 factorisations in all.
+//! 3. A guess that no longer changes gives s = max(b − Az, 0) off 𝒜 and
+//!    λ = max(λ, 0) on 𝒜. This point is returned as [`QpStatus::Solved`] only if it
+//!    passes the interior-point method's own convergence test below. It is then
+//!    exact up to rounding: s∘λ = 0, and its violation is at the rounding level.
+//!
+//! Anything else hands the QP to the interior-point method, from its usual warm
+//! start. The outcome's `iterations` counts the factorisations of both.
+//!
+//! Measured by replaying recorded runs (`replay`, no deadline):
+//! * UAV, whole flight: the active-set start finishes 17 675 of 17 691 QPs. The
+//!   step needs 1.64 factorisations instead of 2.41 IPM iterations, with a p99 of
+//!   5 instead of 8.
+//! * Ball-on-plate t1: it finishes 83 of 100 QPs. The median step needs 2
+//!   factorisations instead of 5.
+//! * N = 150 take-off: it finishes 491 of 908. The rest pay up to 8
+//!   factorisations before the interior-point method: 16.6 against 16.4 per step.
+//!
 //! # Factorisation: the block structure
 //! The KKT unknowns are ordered block by block: block k holds the primal
 //! variables of stage k (x_k, u_k and its slacks, from [`crate::qp::Layout`])
@@ -164,6 +204,10 @@ pub struct StructuredOptions {
     /// structure allows it (see `riccati`); `false` keeps the generic dense
     /// block LDLᵀ (the second formulation the tests compare against).
     pub riccati: bool,
+    /// Before a warm-started interior-point solve, try the last solution's active
+    /// set (see "Active-set start" in the module docs): a QP whose optimal active
+    /// set did not change is then solved exactly by one factorisation.
+    pub active_set: bool,
 }
 
 impl Default for StructuredOptions {
@@ -173,6 +217,7 @@ impl Default for StructuredOptions {
             max_iter: 60,
             warm_start: true,
             riccati: true,
+            active_set: true,
         }
     }
 }
@@ -186,6 +231,7 @@ impl StructuredOptions {
             max_iter: sc.qp_max_iter.max(60),
             warm_start: sc.qp_warm_start,
             riccati: true,
+            active_set: true,
         }
     }
 }
@@ -244,6 +290,19 @@ const WARM_MU_RESIDUAL: f64 = 2e-4;
 const WARM_MU_DUAL: f64 = 2e-3;
 /// Warm start: absolute complementarity floor.
 const WARM_MU_MIN: f64 = 1e-8;
+/// Active-set start: barrier weight of a row guessed active (an equality,
+/// enforced by this penalty and the multiplier iteration), and of a row guessed
+/// inactive (λ = 0; the small weight only keeps the pivots of variables whose
+/// every row is inactive positive, and the iteration removes its bias).
+const AS_W: f64 = 1e8;
+const AS_W_OFF: f64 = 1e-8;
+/// Active-set start: factorisations (active-set changes + 1) before the
+/// interior-point method takes over, and multiplier iterations per factorisation.
+const AS_FACT_MAX: u32 = 8;
+const AS_SOLVES: usize = 4;
+/// Active-set start: dual residual, relative to the tolerance, at which the
+/// multiplier iteration counts as converged.
+const AS_SETTLE_DRES: f64 = 1e-3;
 /// Ruiz equilibration passes.
 const RUIZ_ITERS: usize = 4;
 /// Bounds of the equilibration factors.
@@ -1116,6 +1175,14 @@ pub struct StructuredQp {
     value_floor: Option<f64>,
     /// Whether (z, y, λ, s) hold the end point of a previous solve.
     has_point: bool,
+    /// The active-set start's guess: inequality rows held as equalities.
+    act: Vec<bool>,
+    /// Solves (since construction) that the active-set start finished, and
+    /// (diagnostics).
+    pub as_solved: u64,
+    /// Factorisations the active-set start spent on solves it handed to the
+    /// interior-point method (diagnostics).
+    pub as_wasted: u64,
     /// A_I alone (CSC, rows 0..mi), for the products that need only the
     /// inequality rows; `ai_nz` maps its entries to A's, `ai_val` holds the scaled
     /// values (refreshed with A's).
@@ -1837,6 +1904,9 @@ impl StructuredQp {
             warm_next: false,
             value_floor: None,
             has_point: false,
+            act: vec![false; mi],
+            as_solved: 0,
+            as_wasted: 0,
             ai_colptr,
             ai_rowval,
             ai_nz,
@@ -2815,7 +2885,23 @@ impl QpSolver for StructuredQp {
         self.refine = true;
         let warm = self.opt.warm_start && self.warm_next && self.has_point;
         self.az_ok = false;
-        if warm {
+        let mut as_ok = false;
+        let mut iters = 0u32;
+        if warm && self.opt.active_set && self.mi > 0 {
+            let (ok, facts) = self.active_set_solve(deadline);
+            as_ok = ok;
+            iters = facts;
+            if ok {
+                self.as_solved += 1;
+            } else {
+                self.as_wasted += u64::from(facts);
+                self.ric_off = false;
+                self.ir_floor = false;
+                self.ir_stalls = 0;
+                self.az_ok = false;
+                self.warm_point();
+            }
+        } else if warm {
             self.warm_point();
         } else {
             self.initial_point();
@@ -2834,191 +2920,191 @@ impl QpSolver for StructuredQp {
         // whether the current iterate is the best so far and not yet in best_*
         let mut cur_best = false;
         let status;
-        let mut iters = 0u32;
         let mi = self.mi;
-        loop {
-            let r = self.residuals();
-            if !(r.pres.is_finite() && r.dres.is_finite() && r.pobj.is_finite()) {
-                status = if best <= REDUCED_TOL {
-                    QpStatus::AlmostSolved
-                } else {
-                    QpStatus::Failed
-                };
-                break;
-            }
-            let gap = (r.pobj - r.dobj).abs();
-            // relative to the whole cost, constant included (scaled like the objective)
-            let c = self.csc * self.c_orig;
-            let gap_rel = gap / 1f64.max((r.pobj + c).abs().min((r.dobj + c).abs()));
+        if as_ok {
+            status = QpStatus::Solved;
+        } else {
+            loop {
+                let r = self.residuals();
+                if !(r.pres.is_finite() && r.dres.is_finite() && r.pobj.is_finite()) {
+                    status = if best <= REDUCED_TOL {
+                        QpStatus::AlmostSolved
+                    } else {
+                        QpStatus::Failed
+                    };
+                    break;
+                }
+                let (gap, gap_rel) = self.gaps(&r);
 
-            tracing::trace!(
-                iters,
-                pres = r.pres,
-                dres = r.dres / r.dscale,
-                gap,
-                gap_rel,
-                pobj = r.pobj,
-                n_dyn = self.ldl.n_dyn,
-                "structured IPM"
-            );
-            let merit = r.pres.max(r.dres / r.dscale).max(gap_rel.min(gap));
-            // A new best is not copied: the step below writes the next iterate into
-            // the best buffers' storage after swapping them (see `cur_best`).
-            cur_best = merit < best;
-            if cur_best {
-                best = merit;
-                since_best = 0;
-            } else {
-                since_best += 1;
-            }
-            // Refinement pays only once W = λ⊘s spans many decades.
-            self.refine = merit < REFINE_BELOW;
-            if r.pres <= tol && r.dres <= tol * r.dscale && (gap <= tol || gap_rel <= tol) {
-                status = QpStatus::Solved;
-                break;
-            }
-            if let Some(f) = floor
-                && r.pres <= BOUND_PRES
-                && r.dres <= BOUND_DRES * r.dscale
-                && r.dobj >= f
-            {
-                status = QpStatus::NoDescent;
-                break;
-            }
-            // primal infeasibility certificate
-            if r.by < 0.0 && r.aty_norm <= 1e-7 * (-r.by) {
-                status = QpStatus::Infeasible;
-                break;
-            }
-            // Stalled at the accuracy floor: the best iterate is as good as it gets
-            // after three iterations without a new best, or after one once the best
-            // is within STALL_NEAR of the tolerance.
-            let patience = if best <= STALL_NEAR * tol { 1 } else { 3 };
-            if since_best >= patience && best <= REDUCED_TOL {
-                status = QpStatus::AlmostSolved;
-                break;
-            }
-            if iters >= self.opt.max_iter {
-                status = QpStatus::MaxIterations;
-                break;
-            }
-            if let Some(dl) = deadline
-                && Instant::now() >= dl
-            {
-                status = QpStatus::Deadline;
-                break;
-            }
-            iters += 1;
-            for ((w, si), (l, s)) in self
-                .w
-                .iter_mut()
-                .zip(self.sinv.iter_mut())
-                .zip(self.lam.iter().zip(&self.s))
-            {
-                *si = 1.0 / s;
-                *w = l * *si;
-            }
-            self.assemble_factor();
-            // predictor
-            for ((rc, s), l) in self.rc.iter_mut().zip(&self.s).zip(&self.lam) {
-                *rc = s * l;
-            }
-            self.build_rhs();
-            self.kkt_solve(false);
-            // dual infeasibility: a recession direction
-            if self.check_dual_infeasible() {
-                status = QpStatus::Infeasible;
-                break;
-            }
-            self.recover();
-            let a_aff = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
-            let mu = self.mean_complementarity();
-            let mut mu_aff = 0.0;
-            for (((s, ds), l), dl) in self.s.iter().zip(&self.ds).zip(&self.lam).zip(&self.dl) {
-                mu_aff += (s + a_aff * ds) * (l + a_aff * dl);
-            }
-            if mi > 0 {
-                mu_aff /= mi as f64;
-            }
-            let sigma = if mu > 0.0 {
-                (mu_aff / mu).clamp(0.0, 1.0).powi(3)
-            } else {
-                0.0
-            };
-            self.dsa.copy_from_slice(&self.ds);
-            self.dla.copy_from_slice(&self.dl);
-            // corrector
-            let smu = sigma * mu;
-            for ((rc, (s, l)), (da, la)) in self
-                .rc
-                .iter_mut()
-                .zip(self.s.iter().zip(&self.lam))
-                .zip(self.dsa.iter().zip(&self.dla))
-            {
-                *rc = s * l + da * la - smu;
-            }
-            self.build_rhs();
-            self.kkt_solve(self.refine);
-            self.recover();
-            let amax = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
-            // Fraction to the boundary: 0.99, and 0.9999 in the late iterations, so
-            // that the last steps remove the primal residual (it shrinks by 1 − α)
-            // to far below the tolerance at no extra iteration, and in every
-            // iteration of a warm start, whose first steps remove the new data's
-            // residual (replayed UAV flight 2.56 → 2.41 IPM iterations per step,
-            // ball-on-plate t1 8.05 → 7.82; cold starts keep 0.99, the robust choice
-            // far from the solution: 0.9999 there changes the N = 150 take-off and
-            // a cold-started flight by < 1 %).
-            let tau = if self.refine || warm { TAU_LATE } else { TAU };
-            let alpha = (tau * amax).min(1.0);
-            if cur_best {
-                // keep the current (best) iterate: it becomes best_*, and the next
-                // iterate is written over the old best (the same arithmetic as the
-                // in-place step, without copying four vectors per iteration)
-                std::mem::swap(&mut self.z, &mut self.best_z);
-                std::mem::swap(&mut self.y, &mut self.best_y);
-                std::mem::swap(&mut self.s, &mut self.best_s);
-                std::mem::swap(&mut self.lam, &mut self.best_l);
-                cur_best = false;
-                advance(&mut self.z, Some(&self.best_z), &self.dz, alpha, false);
-                advance(&mut self.y, Some(&self.best_y), &self.dy, alpha, false);
-                advance(&mut self.s, Some(&self.best_s), &self.ds, alpha, true);
-                advance(&mut self.lam, Some(&self.best_l), &self.dl, alpha, true);
-            } else {
-                advance(&mut self.z, None, &self.dz, alpha, false);
-                advance(&mut self.y, None, &self.dy, alpha, false);
-                advance(&mut self.s, None, &self.ds, alpha, true);
-                advance(&mut self.lam, None, &self.dl, alpha, true);
-            }
-            // A z of the new iterate: A_I dz is in `tm` from `recover`; add A_E dz
-            // (the next residuals then need no product with A; the drift is a
-            // rounding error per step, far below the tolerances)
-            {
-                let mut tm = std::mem::take(&mut self.tm);
-                self.rows_mul(0, &self.dz, &mut tm[..self.me]);
-                for (a, t) in self.az.iter_mut().zip(&tm) {
-                    *a += alpha * t;
+                tracing::trace!(
+                    iters,
+                    pres = r.pres,
+                    dres = r.dres / r.dscale,
+                    gap,
+                    gap_rel,
+                    pobj = r.pobj,
+                    n_dyn = self.ldl.n_dyn,
+                    "structured IPM"
+                );
+                let merit = r.pres.max(r.dres / r.dscale).max(gap_rel.min(gap));
+                // A new best is not copied: the step below writes the next iterate into
+                // the best buffers' storage after swapping them (see `cur_best`).
+                cur_best = merit < best;
+                if cur_best {
+                    best = merit;
+                    since_best = 0;
+                } else {
+                    since_best += 1;
                 }
-                self.tm = tm;
-            }
-            // Crawling (CRAWL_STEPS steps in a row shorter than CRAWL_ALPHA, seen when
-            // an L1 bound row and its slack's sign row are both nearly active): re-centre
-            // the iterate once per solve, every s_i, λ_i ≥ √μ. Measured on the N = 150
-            // take-off (200 replayed steps): 21.0 → 16.4 IPM iterations per step; the
-            // N = 50 flight and the ball-on-plate are unchanged (3.50 → 3.51, 8.07 → 8.13).
-            if alpha < CRAWL_ALPHA {
-                short += 1;
-            } else {
-                short = 0;
-            }
-            if short >= CRAWL_STEPS && !recentred && mi > 0 {
-                let fl = self.mean_complementarity().sqrt();
-                for i in 0..mi {
-                    self.s[i] = self.s[i].max(fl);
-                    self.lam[i] = self.lam[i].max(fl);
+                // Refinement pays only once W = λ⊘s spans many decades.
+                self.refine = merit < REFINE_BELOW;
+                if r.pres <= tol && r.dres <= tol * r.dscale && (gap <= tol || gap_rel <= tol) {
+                    status = QpStatus::Solved;
+                    break;
                 }
-                recentred = true;
-                short = 0;
+                if let Some(f) = floor
+                    && r.pres <= BOUND_PRES
+                    && r.dres <= BOUND_DRES * r.dscale
+                    && r.dobj >= f
+                {
+                    status = QpStatus::NoDescent;
+                    break;
+                }
+                // primal infeasibility certificate
+                if r.by < 0.0 && r.aty_norm <= 1e-7 * (-r.by) {
+                    status = QpStatus::Infeasible;
+                    break;
+                }
+                // Stalled at the accuracy floor: the best iterate is as good as it gets
+                // after three iterations without a new best, or after one once the best
+                // is within STALL_NEAR of the tolerance.
+                let patience = if best <= STALL_NEAR * tol { 1 } else { 3 };
+                if since_best >= patience && best <= REDUCED_TOL {
+                    status = QpStatus::AlmostSolved;
+                    break;
+                }
+                if iters >= self.opt.max_iter {
+                    status = QpStatus::MaxIterations;
+                    break;
+                }
+                if let Some(dl) = deadline
+                    && Instant::now() >= dl
+                {
+                    status = QpStatus::Deadline;
+                    break;
+                }
+                iters += 1;
+                for ((w, si), (l, s)) in self
+                    .w
+                    .iter_mut()
+                    .zip(self.sinv.iter_mut())
+                    .zip(self.lam.iter().zip(&self.s))
+                {
+                    *si = 1.0 / s;
+                    *w = l * *si;
+                }
+                self.assemble_factor();
+                // predictor
+                for ((rc, s), l) in self.rc.iter_mut().zip(&self.s).zip(&self.lam) {
+                    *rc = s * l;
+                }
+                self.build_rhs();
+                self.kkt_solve(false);
+                // dual infeasibility: a recession direction
+                if self.check_dual_infeasible() {
+                    status = QpStatus::Infeasible;
+                    break;
+                }
+                self.recover();
+                let a_aff = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
+                let mu = self.mean_complementarity();
+                let mut mu_aff = 0.0;
+                for (((s, ds), l), dl) in self.s.iter().zip(&self.ds).zip(&self.lam).zip(&self.dl) {
+                    mu_aff += (s + a_aff * ds) * (l + a_aff * dl);
+                }
+                if mi > 0 {
+                    mu_aff /= mi as f64;
+                }
+                let sigma = if mu > 0.0 {
+                    (mu_aff / mu).clamp(0.0, 1.0).powi(3)
+                } else {
+                    0.0
+                };
+                self.dsa.copy_from_slice(&self.ds);
+                self.dla.copy_from_slice(&self.dl);
+                // corrector
+                let smu = sigma * mu;
+                for ((rc, (s, l)), (da, la)) in self
+                    .rc
+                    .iter_mut()
+                    .zip(self.s.iter().zip(&self.lam))
+                    .zip(self.dsa.iter().zip(&self.dla))
+                {
+                    *rc = s * l + da * la - smu;
+                }
+                self.build_rhs();
+                self.kkt_solve(self.refine);
+                self.recover();
+                let amax = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
+                // Fraction to the boundary: 0.99, and 0.9999 in the late iterations, so
+                // that the last steps remove the primal residual (it shrinks by 1 − α)
+                // to far below the tolerance at no extra iteration, and in every
+                // iteration of a warm start, whose first steps remove the new data's
+                // residual (replayed UAV flight 2.56 → 2.41 IPM iterations per step,
+                // ball-on-plate t1 8.05 → 7.82; cold starts keep 0.99, the robust choice
+                // far from the solution: 0.9999 there changes the N = 150 take-off and
+                // a cold-started flight by < 1 %).
+                let tau = if self.refine || warm { TAU_LATE } else { TAU };
+                let alpha = (tau * amax).min(1.0);
+                if cur_best {
+                    // keep the current (best) iterate: it becomes best_*, and the next
+                    // iterate is written over the old best (the same arithmetic as the
+                    // in-place step, without copying four vectors per iteration)
+                    std::mem::swap(&mut self.z, &mut self.best_z);
+                    std::mem::swap(&mut self.y, &mut self.best_y);
+                    std::mem::swap(&mut self.s, &mut self.best_s);
+                    std::mem::swap(&mut self.lam, &mut self.best_l);
+                    cur_best = false;
+                    advance(&mut self.z, Some(&self.best_z), &self.dz, alpha, false);
+                    advance(&mut self.y, Some(&self.best_y), &self.dy, alpha, false);
+                    advance(&mut self.s, Some(&self.best_s), &self.ds, alpha, true);
+                    advance(&mut self.lam, Some(&self.best_l), &self.dl, alpha, true);
+                } else {
+                    advance(&mut self.z, None, &self.dz, alpha, false);
+                    advance(&mut self.y, None, &self.dy, alpha, false);
+                    advance(&mut self.s, None, &self.ds, alpha, true);
+                    advance(&mut self.lam, None, &self.dl, alpha, true);
+                }
+                // A z of the new iterate: A_I dz is in `tm` from `recover`; add A_E dz
+                // (the next residuals then need no product with A; the drift is a
+                // rounding error per step, far below the tolerances)
+                {
+                    let mut tm = std::mem::take(&mut self.tm);
+                    self.rows_mul(0, &self.dz, &mut tm[..self.me]);
+                    for (a, t) in self.az.iter_mut().zip(&tm) {
+                        *a += alpha * t;
+                    }
+                    self.tm = tm;
+                }
+                // Crawling (CRAWL_STEPS steps in a row shorter than CRAWL_ALPHA, seen when
+                // an L1 bound row and its slack's sign row are both nearly active): re-centre
+                // the iterate once per solve, every s_i, λ_i ≥ √μ. Measured on the N = 150
+                // take-off (200 replayed steps): 21.0 → 16.4 IPM iterations per step; the
+                // N = 50 flight and the ball-on-plate are unchanged (3.50 → 3.51, 8.07 → 8.13).
+                if alpha < CRAWL_ALPHA {
+                    short += 1;
+                } else {
+                    short = 0;
+                }
+                if short >= CRAWL_STEPS && !recentred && mi > 0 {
+                    let fl = self.mean_complementarity().sqrt();
+                    for i in 0..mi {
+                        self.s[i] = self.s[i].max(fl);
+                        self.lam[i] = self.lam[i].max(fl);
+                    }
+                    recentred = true;
+                    short = 0;
+                }
             }
         }
         if cur_best {
@@ -3080,6 +3166,150 @@ impl QpSolver for StructuredQp {
 }
 
 impl StructuredQp {
+    /// The duality gap at residuals `r`, absolute and relative to the whole cost,
+    /// constant included (scaled like the objective).
+    fn gaps(&self, r: &Residuals) -> (f64, f64) {
+        let gap = (r.pobj - r.dobj).abs();
+        let c = self.csc * self.c_orig;
+        (
+            gap,
+            gap / 1f64.max((r.pobj + c).abs().min((r.dobj + c).abs())),
+        )
+    }
+
+    /// The active-set start (module docs): solves the QP with the rows of the
+    /// last solution's active set as equalities and the others dropped, updates
+    /// the guess from the signs of the result, and returns whether the iterate
+    /// passed the interior-point method's own convergence test, with the
+    /// factorisations spent. On `false` the iterate is meaningless (the caller
+    /// re-runs the warm start).
+    fn active_set_solve(&mut self, deadline: Option<Instant>) -> (bool, u32) {
+        let (me, mi, tol) = (self.me, self.mi, self.opt.tol);
+        let c = self.csc;
+        for j in 0..self.n {
+            self.z[j] = self.wz[j] / self.dsc[j];
+        }
+        for r in 0..me {
+            self.y[r] = c * self.wy[r] / self.esc[r];
+        }
+        for i in 0..mi {
+            let e = self.esc[me + i];
+            let l = c * self.wl[i] / e;
+            let act = l > self.ws[i] * e;
+            self.act[i] = act;
+            self.lam[i] = if act { l } else { 0.0 };
+        }
+        let mut az = std::mem::take(&mut self.az);
+        self.a_mul(&self.z, &mut az);
+        self.az = az;
+        self.az_ok = true;
+        self.rc.fill(0.0);
+        self.sinv.fill(0.0);
+        let mut facts = 0u32;
+        while facts < AS_FACT_MAX {
+            if let Some(dl) = deadline
+                && Instant::now() >= dl
+            {
+                return (false, facts);
+            }
+            facts += 1;
+            for (w, &a) in self.w.iter_mut().zip(&self.act) {
+                *w = if a { AS_W } else { AS_W_OFF };
+            }
+            self.assemble_factor();
+            // The multiplier iteration on the equality-constrained QP: each step is
+            // the Newton step of the IPM with r_c = 0, s = 0 on the active rows and
+            // λ = 0 on the others, so its fixed point is the exact solution; with
+            // the weights above it contracts by ~1e-8 per step.
+            let mut settled = false;
+            let mut dscale = 1.0;
+            for _ in 0..AS_SOLVES {
+                self.pin_active_set();
+                let r = self.residuals();
+                if !(r.pres.is_finite() && r.dres.is_finite()) {
+                    return (false, facts);
+                }
+                dscale = r.dscale;
+                if r.pres <= 0.1 * tol && r.dres <= AS_SETTLE_DRES * tol * r.dscale {
+                    settled = true;
+                    break;
+                }
+                // r_c = 0 (and 1 ⊘ s unused): rhs_z = −r_d − A_Iᵀ W r_i
+                self.build_rhs();
+                self.kkt_solve(false);
+                let mut tm = std::mem::take(&mut self.tm);
+                self.rows_mul(0, &self.dz, &mut tm);
+                for i in 0..mi {
+                    if self.act[i] {
+                        self.lam[i] += self.w[i] * (tm[me + i] + self.rp[me + i]);
+                    }
+                }
+                for (z, d) in self.z.iter_mut().zip(&self.dz) {
+                    *z += d;
+                }
+                for (y, d) in self.y.iter_mut().zip(&self.dy) {
+                    *y += d;
+                }
+                for (a, t) in self.az.iter_mut().zip(&tm) {
+                    *a += t;
+                }
+                self.tm = tm;
+            }
+            if !settled {
+                // the guess is inconsistent (more active rows than the QP can meet
+                // at once, or a degenerate set): the interior-point method takes over
+                return (false, facts);
+            }
+            // the signs: an active row with λ < 0 leaves, a violated inactive row joins
+            let mut changed = false;
+            for i in 0..mi {
+                let r = me + i;
+                if self.act[i] {
+                    if self.lam[i] < -tol * dscale {
+                        self.act[i] = false;
+                        self.lam[i] = 0.0;
+                        changed = true;
+                    }
+                } else if self.az[r] - self.b[r] > tol * (1.0 + self.b[r].abs()) {
+                    self.act[i] = true;
+                    changed = true;
+                }
+            }
+            if changed {
+                continue;
+            }
+            // a point of the IPM: s ≥ 0, λ ≥ 0, certified by its own test
+            for i in 0..mi {
+                if self.act[i] {
+                    self.lam[i] = self.lam[i].max(0.0);
+                    self.s[i] = 0.0;
+                } else {
+                    self.s[i] = (self.b[me + i] - self.az[me + i]).max(0.0);
+                }
+            }
+            let r = self.residuals();
+            let (gap, gap_rel) = self.gaps(&r);
+            let ok = r.pres <= tol && r.dres <= tol * r.dscale && (gap <= tol || gap_rel <= tol);
+            return (ok, facts);
+        }
+        (false, facts)
+    }
+
+    /// s = 0 on the rows guessed active, s = b − A z and λ = 0 on the others (so
+    /// that the residual of an inactive row is zero and that of an active one is
+    /// A z − b).
+    fn pin_active_set(&mut self) {
+        let me = self.me;
+        for i in 0..self.mi {
+            if self.act[i] {
+                self.s[i] = 0.0;
+            } else {
+                self.s[i] = self.b[me + i] - self.az[me + i];
+                self.lam[i] = 0.0;
+            }
+        }
+    }
+
     /// Mean of s∘λ (0 without inequality rows).
     fn mean_complementarity(&self) -> f64 {
         if self.mi == 0 {
@@ -3172,16 +3402,39 @@ mod tests {
         out
     }
 
-    fn check_against_clarabel(qps: &[QpData], label: &str) {
-        let mut cl = ClarabelQp::new(
-            &qps[0],
+    /// Clarabel at 1e-9 (the reference) and the structured backend with its
+    /// defaults, both built for `qp`'s pattern.
+    fn reference_pair(qp: &QpData) -> (ClarabelQp, StructuredQp) {
+        let cl = ClarabelQp::new(
+            qp,
             ClarabelOptions {
                 tol: 1e-9,
                 max_iter: 200,
             },
         )
         .unwrap();
-        let mut st = StructuredQp::new(&qps[0], StructuredOptions::default()).unwrap();
+        (
+            cl,
+            StructuredQp::new(qp, StructuredOptions::default()).unwrap(),
+        )
+    }
+
+    /// Clarabel at 1e-10, solved (asserted converged) on `qp`.
+    fn clarabel_optimum(qp: &QpData) -> ClarabelQp {
+        let mut cl = ClarabelQp::new(
+            qp,
+            ClarabelOptions {
+                tol: 1e-10,
+                max_iter: 200,
+            },
+        )
+        .unwrap();
+        assert!(cl.solve(None).status.converged());
+        cl
+    }
+
+    fn check_against_clarabel(qps: &[QpData], label: &str) {
+        let (mut cl, mut st) = reference_pair(&qps[0]);
         let mut worst: f64 = 0.0;
         for (i, qp) in qps.iter().enumerate() {
             cl.update(qp).unwrap();
@@ -3211,6 +3464,123 @@ mod tests {
             "{label}: {} QPs, worst relative objective difference {worst:.1e}",
             qps.len()
         );
+    }
+
+    /// The active-set start on the consecutive QPs of a closed loop (every SQP
+    /// iteration, warm-started as the controller does): every solve matches
+    /// Clarabel, and the active-set start finishes at least a quarter of them
+    /// on its own (measured: 25 of 30, 25 of 30, 26 of 40, 12 of 40).
+    #[test]
+    fn active_set_start_matches_clarabel_on_closed_loops() {
+        for (name, steps, n_obs) in [
+            ("uav_cluttered.toml", 30, 8),
+            ("uav_cluttered.toml", 30, 0),
+            ("ball_plate_t1.toml", 40, 0),
+            ("ball_plate_t2.toml", 40, 0),
+        ] {
+            let s = scenario(name);
+            let qps = record_qps(&s, steps, n_obs, 1);
+            let (mut cl, mut st) = reference_pair(&qps[0]);
+            let mut almost = 0;
+            for (i, qp) in qps.iter().enumerate() {
+                cl.update(qp).unwrap();
+                assert!(cl.solve(None).status.converged());
+                st.update(qp).unwrap();
+                st.warm_start_next(i > 0);
+                let before = st.as_solved;
+                let rs = st.solve(None);
+                assert!(rs.status.converged(), "{name} {i}: {:?}", rs.status);
+                let (oc, os) = (qp.objective(cl.solution()), qp.objective(st.solution()));
+                let rel = (oc - os).abs() / oc.abs().max(1.0);
+                let viol = qp.violation(st.solution());
+                // `AlmostSolved` is the interior-point method's stall at its reduced
+                // accuracy (merit ≤ 1e-5, like Clarabel's reduced tolerances): the
+                // warm-started ball-on-plate t2 sequence has one such QP (it stalls
+                // from the same warm point with the active-set start off), held to
+                // that accuracy; every other QP to the 1e-6
+                let lim = if rs.status == QpStatus::AlmostSolved {
+                    almost += 1;
+                    1e-4
+                } else {
+                    1e-6
+                };
+                assert!(rel <= lim, "{name} {i}: objective {os} vs {oc} ({rel:e})");
+                assert!(viol <= lim, "{name} {i}: violation {viol:e}");
+                if st.as_solved > before {
+                    // an exact active-set solution: feasible to rounding
+                    assert!(viol <= 1e-9, "{name} {i}: active-set violation {viol:e}");
+                }
+            }
+            eprintln!(
+                "{name} ({n_obs} obstacles): {} of {} QPs by the active-set start, {} factorisations handed on, {almost} AlmostSolved",
+                st.as_solved,
+                qps.len(),
+                st.as_wasted
+            );
+            assert!(almost <= 1, "{name}: {almost} QPs AlmostSolved");
+            // (the unreachable target of t2 keeps more of its QPs in the IPM)
+            assert!(
+                st.as_solved * 4 >= qps.len() as u64,
+                "{name}: only {} of {} QPs by the active-set start",
+                st.as_solved,
+                qps.len()
+            );
+        }
+    }
+
+    /// The active-set start on seeded random multistage QPs whose linear cost is
+    /// perturbed after a first solve (by 1e-6 … 1 of its size: the active set
+    /// changes with the larger ones): the warm solve must match Clarabel on the new
+    /// QP, and some of the QPs it finishes must have needed a corrected guess (more
+    /// than one factorisation), which exercises the sign update.
+    #[test]
+    fn active_set_start_on_perturbed_random_qps() {
+        use rand::{Rng, SeedableRng};
+        let (mut solved, mut corrected, mut total) = (0u64, 0u64, 0u64);
+        for seed in 0..150u64 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1000 + seed);
+            let (n, nx, nu, nth) = (
+                2 + seed as usize % 10,
+                1 + seed as usize % 4,
+                1 + seed as usize % 3,
+                seed as usize % 3,
+            );
+            let mut qp = random_qp(&mut rng, n, nx, nu, nth, false);
+            let mut st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
+            assert_eq!(st.solve(None).status, QpStatus::Solved);
+            for size in [1e-6, 1e-3, 0.1, 1.0] {
+                for q in qp.q.iter_mut() {
+                    *q += size * (1.0 + q.abs()) * rng.gen_range(-1.0..1.0);
+                }
+                let cl = clarabel_optimum(&qp);
+                st.update(&qp).unwrap();
+                st.warm_start_next(true);
+                let before = st.as_solved;
+                let r = st.solve(None);
+                total += 1;
+                assert_eq!(r.status, QpStatus::Solved, "seed {seed} size {size}");
+                if st.as_solved > before {
+                    solved += 1;
+                    if r.iterations > 1 {
+                        corrected += 1;
+                    }
+                }
+                let (oc, os) = (qp.objective(cl.solution()), qp.objective(st.solution()));
+                assert!(
+                    (oc - os).abs() <= 1e-6 * oc.abs().max(1.0),
+                    "seed {seed} size {size}: objective {os} vs {oc}"
+                );
+                assert!(
+                    qp.violation(st.solution()) <= 1e-6,
+                    "seed {seed} size {size}"
+                );
+            }
+        }
+        eprintln!(
+            "perturbed random QPs: {solved} of {total} by the active-set start, {corrected} after a corrected guess"
+        );
+        assert!(solved * 2 >= total, "{solved} of {total}");
+        assert!(corrected > 0);
     }
 
     #[test]
@@ -3748,15 +4118,7 @@ mod tests {
                 seed as usize % 3,
             );
             let qp = random_qp(&mut rng, n, nx, nu, nth, false);
-            let mut cl = ClarabelQp::new(
-                &qp,
-                ClarabelOptions {
-                    tol: 1e-10,
-                    max_iter: 200,
-                },
-            )
-            .unwrap();
-            assert!(cl.solve(None).status.converged());
+            let cl = clarabel_optimum(&qp);
             let pstar = qp.objective(cl.solution()) + qp.obj_offset;
             let scale = 1.0 + pstar.abs();
             let mut st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();

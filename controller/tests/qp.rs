@@ -190,6 +190,7 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                             max_iter: s.controller.solver.qp_max_iter.max(60),
                             warm_start: false,
                             riccati: true,
+                            active_set: false,
                         },
                     )
                     .unwrap(),

@@ -60,14 +60,21 @@ fn update_and_solve_do_not_allocate() {
         }
         let before = allocs();
         assert!(before > 0, "the counting allocator is live");
-        for _ in 0..3 {
+        for k in 0..3 {
             st.update(&qp).expect("update");
+            // warm solves take the active-set start
+            st.warm_start_next(k > 0);
             let r = st.solve(Some(Instant::now() + Duration::from_secs(10)));
             assert!(r.status.converged(), "{name}: {:?}", r.status);
         }
         let in_place = st.in_place_updates;
+        assert!(
+            st.as_solved > 0,
+            "{name}: the active-set start was not taken"
+        );
         st.update(&near).expect("update");
         assert_eq!(st.in_place_updates, in_place + 1, "{name}: not in place");
+        st.warm_start_next(true);
         st.solve(Some(Instant::now() + Duration::from_secs(10)));
         st.update(&far).expect("update");
         assert_eq!(st.in_place_updates, in_place + 1, "{name}: in place");
