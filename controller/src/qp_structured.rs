@@ -3221,17 +3221,15 @@ impl StructuredQp {
             // the Newton step of the IPM with r_c = 0, s = 0 on the active rows and
             // λ = 0 on the others, so its fixed point is the exact solution; with
             // the weights above it contracts by ~1e-8 per step.
-            let mut settled = false;
-            let mut dscale = 1.0;
+            let mut settled = None;
             for _ in 0..AS_SOLVES {
                 self.pin_active_set();
                 let r = self.residuals();
                 if !(r.pres.is_finite() && r.dres.is_finite()) {
                     return (false, facts);
                 }
-                dscale = r.dscale;
                 if r.pres <= 0.1 * tol && r.dres <= AS_SETTLE_DRES * tol * r.dscale {
-                    settled = true;
+                    settled = Some(r);
                     break;
                 }
                 // r_c = 0 (and 1 ⊘ s unused): rhs_z = −r_d − A_Iᵀ W r_i
@@ -3255,11 +3253,12 @@ impl StructuredQp {
                 }
                 self.tm = tm;
             }
-            if !settled {
+            let Some(last) = settled else {
                 // the guess is inconsistent (more active rows than the QP can meet
                 // at once, or a degenerate set): the interior-point method takes over
                 return (false, facts);
-            }
+            };
+            let dscale = last.dscale;
             // the signs: an active row with λ < 0 leaves, a violated inactive row joins
             let mut changed = false;
             for i in 0..mi {
@@ -3278,16 +3277,21 @@ impl StructuredQp {
             if changed {
                 continue;
             }
-            // a point of the IPM: s ≥ 0, λ ≥ 0, certified by its own test
+            // a point of the IPM: s ≥ 0, λ ≥ 0, certified by its own test (the
+            // residuals of the multiplier iteration's last point, unless this moved it)
+            let mut clamped = false;
             for i in 0..mi {
                 if self.act[i] {
-                    self.lam[i] = self.lam[i].max(0.0);
+                    if self.lam[i] < 0.0 {
+                        self.lam[i] = 0.0;
+                        clamped = true;
+                    }
+                } else if self.s[i] < 0.0 {
                     self.s[i] = 0.0;
-                } else {
-                    self.s[i] = (self.b[me + i] - self.az[me + i]).max(0.0);
+                    clamped = true;
                 }
             }
-            let r = self.residuals();
+            let r = if clamped { self.residuals() } else { last };
             let (gap, gap_rel) = self.gaps(&r);
             let ok = r.pres <= tol && r.dres <= tol * r.dscale && (gap <= tol || gap_rel <= tol);
             return (ok, facts);
