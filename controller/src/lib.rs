@@ -104,9 +104,13 @@
 //!   (avoidance) slacks of rows the new data violates raised until they hold, the
 //!   slacks recomputed, and only the smaller of each (s_i, λ_i) lifted so that
 //!   s_i λ_i ≥ μ_w = max(10× the last mean complementarity, 2e-4× the new primal
-//!   residual, 2e-3× the new dual residual, 1e-8): a whole UAV flight takes 3.3
-//!   interior-point iterations per
-//!   step. A QP that ends unconverged hands on its best iterate, not its last.
+//!   residual, 2e-3× the new dual residual, 1e-8): a whole replayed UAV flight
+//!   takes 2.41 interior-point iterations per step this way. A QP that ends unconverged hands on its best iterate, not its last.
+//!   Before that interior-point solve, the backend tries the last solution's
+//!   active set. It holds those rows as equalities, corrects the guess from the
+//!   signs, and accepts the result only by the interior-point method's own
+//!   convergence test. On the replayed flight this finishes 17 675 of 17 691 QPs,
+//!   at 1.64 factorisations per step instead of 2.41 interior-point iterations.
 //!   Clarabel 0.11 has no warm start.
 //! * **QP accuracy.** `qp_tol` (default 1e-8) bounds each row's primal residual
 //!   relative to that row and the duality gap relative to the whole cost: the
@@ -122,7 +126,8 @@
 //! * **QP backend** behind [`qp::QpSolver`], variables ordered stage by stage
 //!   ([`qp::Layout`]): `structured` (default; a Riccati recursion over the
 //!   stage blocks with a block-tridiagonal-arrow LDLᵀ as its fallback,
-//!   Ruiz-equilibrated, warm-started, zero allocations per solve) or
+//!   Ruiz-equilibrated, warm-started with an active-set start, zero allocations
+//!   per solve) or
 //!   `clarabel` (the reference).
 
 pub mod control;

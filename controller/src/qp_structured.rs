@@ -1177,7 +1177,7 @@ pub struct StructuredQp {
     has_point: bool,
     /// The active-set start's guess: inequality rows held as equalities.
     act: Vec<bool>,
-    /// Solves (since construction) that the active-set start finished, and
+    /// Solves (since construction) that the active-set start finished
     /// (diagnostics).
     pub as_solved: u64,
     /// Factorisations the active-set start spent on solves it handed to the
@@ -4190,6 +4190,16 @@ mod tests {
                 let mut st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
                 st.update(&qp).unwrap();
                 prop_assert_eq!(st.solve(None).status, QpStatus::Infeasible);
+                // warm: from the solution of the feasible twin (same seed, same A, P
+                // and q; only the contradictory bound differs), through the
+                // active-set start, which cannot certify it and hands it on
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+                let twin = random_qp(&mut rng, n, nx, nu, 1, false);
+                let mut sw = StructuredQp::new(&twin, StructuredOptions::default()).unwrap();
+                prop_assert_eq!(sw.solve(None).status, QpStatus::Solved);
+                sw.update(&qp).unwrap();
+                sw.warm_start_next(true);
+                prop_assert_eq!(sw.solve(None).status, QpStatus::Infeasible);
             }
         }
     }
