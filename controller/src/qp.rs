@@ -275,7 +275,9 @@ impl QpStatus {
 pub struct QpOutcome {
     /// Status.
     pub status: QpStatus,
-    /// Interior-point (or other) iterations.
+    /// Interior-point (or other) iterations. The structured backend counts its
+    /// KKT factorisations: its interior-point iterations plus those of its
+    /// active-set start.
     pub iterations: u32,
 }
 
