@@ -2571,6 +2571,33 @@ impl StructuredQp {
         self.tz = tz;
     }
 
+    /// The end point of the last solve (unscaled `wz`, `wy`, `wl`) in the current
+    /// scaling: z̃ = z ⊘ D, ỹ = c y ⊘ E, λ̃ = c λ ⊘ E.
+    fn load_last_point(&mut self) {
+        let me = self.me;
+        let c = self.csc;
+        for j in 0..self.n {
+            self.z[j] = self.wz[j] / self.dsc[j];
+        }
+        for r in 0..me {
+            self.y[r] = c * self.wy[r] / self.esc[r];
+        }
+        for i in 0..self.mi {
+            self.lam[i] = c * self.wl[i] / self.esc[me + i];
+        }
+    }
+
+    /// The per-solve state of the factorisation path, the refinement and A z, as
+    /// a solve starts (and as the interior-point method starts after a failed
+    /// active-set start).
+    fn reset_solve_state(&mut self) {
+        self.ric_off = false;
+        self.ir_floor = false;
+        self.ir_stalls = 0;
+        self.refine = true;
+        self.az_ok = false;
+    }
+
     /// Warm start: the last (z, y) with the slacks recomputed for the new data,
     /// s = max(b_I − A_I z, ·) and λ pushed away from the boundary so that every
     /// s_i λ_i ≥ μ_w, with μ_w = max(10·mean(s∘λ) of the last point, 2e-4 · the new
@@ -2587,16 +2614,10 @@ impl StructuredQp {
     fn warm_point(&mut self) {
         let me = self.me;
         let c = self.csc;
-        for j in 0..self.n {
-            self.z[j] = self.wz[j] / self.dsc[j];
-        }
-        for r in 0..me {
-            self.y[r] = c * self.wy[r] / self.esc[r];
-        }
-        // λ̃ = c λ / E; the scaled complementarity s̃ λ̃ = c s λ.
+        self.load_last_point();
+        // the scaled complementarity s̃ λ̃ = c s λ
         let mut mu = 0.0;
         for i in 0..self.mi {
-            self.lam[i] = c * self.wl[i] / self.esc[me + i];
             mu += c * self.ws[i] * self.wl[i];
         }
         let mut az = std::mem::take(&mut self.az);
@@ -2879,12 +2900,8 @@ impl QpSolver for StructuredQp {
     fn solve(&mut self, deadline: Option<Instant>) -> QpOutcome {
         let tol = self.opt.tol;
         self.ir_steps = 0;
-        self.ric_off = false;
-        self.ir_floor = false;
-        self.ir_stalls = 0;
-        self.refine = true;
+        self.reset_solve_state();
         let warm = self.opt.warm_start && self.warm_next && self.has_point;
-        self.az_ok = false;
         let mut as_ok = false;
         let mut iters = 0u32;
         if warm && self.opt.active_set && self.mi > 0 {
@@ -2895,10 +2912,8 @@ impl QpSolver for StructuredQp {
                 self.as_solved += 1;
             } else {
                 self.as_wasted += u64::from(facts);
-                self.ric_off = false;
-                self.ir_floor = false;
-                self.ir_stalls = 0;
-                self.az_ok = false;
+                // the interior-point method starts as if the attempt had not run
+                self.reset_solve_state();
                 self.warm_point();
             }
         } else if warm {
@@ -3185,19 +3200,14 @@ impl StructuredQp {
     /// re-runs the warm start).
     fn active_set_solve(&mut self, deadline: Option<Instant>) -> (bool, u32) {
         let (me, mi, tol) = (self.me, self.mi, self.opt.tol);
-        let c = self.csc;
-        for j in 0..self.n {
-            self.z[j] = self.wz[j] / self.dsc[j];
-        }
-        for r in 0..me {
-            self.y[r] = c * self.wy[r] / self.esc[r];
-        }
+        self.load_last_point();
         for i in 0..mi {
-            let e = self.esc[me + i];
-            let l = c * self.wl[i] / e;
-            let act = l > self.ws[i] * e;
+            // s̃ = E s of the last point (`ws` holds s̃ / E)
+            let act = self.lam[i] > self.ws[i] * self.esc[me + i];
             self.act[i] = act;
-            self.lam[i] = if act { l } else { 0.0 };
+            if !act {
+                self.lam[i] = 0.0;
+            }
         }
         let mut az = std::mem::take(&mut self.az);
         self.a_mul(&self.z, &mut az);
