@@ -15,7 +15,8 @@
 //! (same code, same inputs). Prints one line: percentiles of the wall time per
 //! step, SQP and interior-point iterations, and how many steps used 1, 2 or 3 QPs.
 //! `TRACE_AT=SEQ` prints the solver's trace (every interior-point iteration) for
-//! the step with that sequence number; `REPLAY_STEPS=K` stops after K steps;
+//! the step with that sequence number; `REPLAY_FROM=K` skips the first K samples
+//! (the controller then starts cold there); `REPLAY_STEPS=K` stops after K steps;
 //! `REPLAY_REPEAT=R` runs the sequence R times (for profilers); `REPLAY_WORST=K`
 //! lists the K slowest steps; `REPLAY_BUDGET_S=B` sets the per-step budget (1 s;
 //! raise it under valgrind, where a step can take that long and a deadline would
@@ -107,6 +108,12 @@ fn main() -> anyhow::Result<()> {
         None => {}
     }
     let mut xs = states(&dir.join("trajectory.csv"))?;
+    if let Some(k) = std::env::var("REPLAY_FROM")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        xs.drain(..k.min(xs.len()));
+    }
     if let Some(k) = std::env::var("REPLAY_STEPS")
         .ok()
         .and_then(|v| v.parse::<usize>().ok())

@@ -111,6 +111,9 @@
 //!   signs, and accepts the result only by the interior-point method's own
 //!   convergence test. On the replayed flight this finishes 17 675 of 17 691 QPs,
 //!   at 1.64 factorisations per step instead of 2.41 interior-point iterations.
+//!   Its matrix depends only on the data and the guess, so a start whose guess
+//!   and data (outside the guess's rows) are those of the previous solve's last
+//!   factorisation skips it: 1.00 factorisations per step.
 //!   Clarabel 0.11 has no warm start.
 //! * **QP accuracy.** `qp_tol` (default 1e-8) bounds each row's primal residual
 //!   relative to that row and the duality gap relative to the whole cost: the

@@ -75,6 +75,26 @@
 //! Anything else hands the QP to the interior-point method, from its usual warm
 //! start. The outcome's `iterations` counts the factorisations of both.
 //!
+//! **Reusing the last factorisation.** The start's matrix depends only on the
+//! data and the guess: the weights are the constants 1e8 and 1e-8, not the
+//! iterate's λ ⊘ s. So when the previous solve ended on the start's own
+//! factorisation, and the new guess is the same, the first factorisation is
+//! skipped if the data changed only where it does not matter:
+//! * q, P, the equality rows and the scaling are unchanged (the in-place update
+//!   of "Updates" below; any other update drops the factorisation), and
+//! * every entry of A that moved lies in a row outside the guess. Such a row
+//!   enters the matrix with the weight 1e-8 only, so the factorised matrix
+//!   differs from the new one by 1e-8·Δ(aaᵀ). The multiplier iteration computes
+//!   its residuals from the new data, so its fixed point is still the exact
+//!   solution, and it contracts as before.
+//!
+//! A moved entry inside the guess (an active avoidance row, re-linearised)
+//! changes the matrix by 1e8·Δ(aaᵀ) and drops the factorisation. The reused
+//! start costs no factorisation, and `iterations` counts none for it. Measured
+//! (replay, no deadline): the whole UAV flight needs 1.00 factorisations per
+//! step instead of 1.64, and the median step takes 1.34 instead of 2.01 ms. The
+//! ball-on-plate never reuses: its active avoidance rows move at every QP.
+//!
 //! Measured by replaying recorded runs (`replay`, no deadline):
 //! * UAV, whole flight: the active-set start finishes 17 675 of 17 691 QPs. The
 //!   step needs 1.64 factorisations instead of 2.41 IPM iterations, with a p99 of
@@ -208,6 +228,11 @@ pub struct StructuredOptions {
     /// set (see "Active-set start" in the module docs): a QP whose optimal active
     /// set did not change is then solved exactly by one factorisation.
     pub active_set: bool,
+    /// Let the active-set start begin from the previous solve's factorisation
+    /// when it holds the same guess and the data moved only outside it (see
+    /// "Active-set start"); `false` refactorises every time (the second
+    /// formulation the tests compare against).
+    pub reuse_factorisation: bool,
 }
 
 impl Default for StructuredOptions {
@@ -218,6 +243,7 @@ impl Default for StructuredOptions {
             warm_start: true,
             riccati: true,
             active_set: true,
+            reuse_factorisation: true,
         }
     }
 }
@@ -232,6 +258,7 @@ impl StructuredOptions {
             warm_start: sc.qp_warm_start,
             riccati: true,
             active_set: true,
+            reuse_factorisation: true,
         }
     }
 }
@@ -1183,6 +1210,16 @@ pub struct StructuredQp {
     /// Factorisations the active-set start spent on solves it handed to the
     /// interior-point method (diagnostics).
     pub as_wasted: u64,
+    /// Whether the factorisation in `ldl` is that of the active-set start's
+    /// matrix for the guess `as_fact_act`, on the current data up to the rows
+    /// outside that guess (whose weight there is [`AS_W_OFF`]).
+    as_fact_valid: bool,
+    /// The guess of the factorisation in `ldl` (meaningful while
+    /// `as_fact_valid`).
+    as_fact_act: Vec<bool>,
+    /// Active-set starts (since construction) that began from the factorisation
+    /// of the previous solve instead of a new one (diagnostics).
+    pub as_reused: u64,
     /// A_I alone (CSC, rows 0..mi), for the products that need only the
     /// inequality rows; `ai_nz` maps its entries to A's, `ai_val` holds the scaled
     /// values (refreshed with A's).
@@ -1905,6 +1942,9 @@ impl StructuredQp {
             value_floor: None,
             has_point: false,
             act: vec![false; mi],
+            as_fact_valid: false,
+            as_fact_act: vec![false; mi],
+            as_reused: 0,
             as_solved: 0,
             as_wasted: 0,
             ai_colptr,
@@ -2056,6 +2096,11 @@ impl StructuredQp {
         for &t in &self.chg {
             let t = t as usize;
             let (j, r) = (self.a_col[t] as usize, self.a_rowval[t] as usize);
+            // a moved row inside the factorised guess changes its matrix; one
+            // outside it changes the matrix by its weight AS_W_OFF only
+            if self.as_fact_act[r - self.me] {
+                self.as_fact_valid = false;
+            }
             self.a_orig[t] = a_new[t];
             let v = self.a_orig[t] * self.esc[r] * self.dsc[j];
             self.a_nzval[t] = v;
@@ -2093,6 +2138,7 @@ impl StructuredQp {
     /// while [`StructuredQp::scaling_holds`] (c is recomputed on every update);
     /// the warm-start point is kept unscaled.
     fn rescale(&mut self) {
+        self.as_fact_valid = false;
         let n = self.n;
         let full = !(self.scaled && self.scaling_holds());
         if full {
@@ -2273,6 +2319,7 @@ impl StructuredQp {
     /// reads, `ric_copy`), else, or when the recursion fails its tests, by the
     /// generic path on the full matrix.
     fn assemble_factor(&mut self) {
+        self.as_fact_valid = false;
         if self.ldl.ric.is_some() && !self.ric_off {
             let m = &mut self.ldl.m;
             for &(a, len) in &self.ric_copy {
@@ -3222,11 +3269,24 @@ impl StructuredQp {
             {
                 return (false, facts);
             }
-            facts += 1;
             for (w, &a) in self.w.iter_mut().zip(&self.act) {
                 *w = if a { AS_W } else { AS_W_OFF };
             }
-            self.assemble_factor();
+            if facts == 0
+                && self.opt.reuse_factorisation
+                && self.as_fact_valid
+                && self.act == self.as_fact_act
+            {
+                // the last solve ended on this guess's factorisation and the data
+                // moved only outside the guess: the multiplier iteration below
+                // corrects for that (its residuals use the new data)
+                self.as_reused += 1;
+            } else {
+                facts += 1;
+                self.assemble_factor();
+                self.as_fact_act.copy_from_slice(&self.act);
+                self.as_fact_valid = true;
+            }
             // The multiplier iteration on the equality-constrained QP: each step is
             // the Newton step of the IPM with r_c = 0, s = 0 on the active rows and
             // λ = 0 on the others, so its fixed point is the exact solution; with
@@ -3495,14 +3555,38 @@ mod tests {
             let s = scenario(name);
             let qps = record_qps(&s, steps, n_obs, 1);
             let (mut cl, mut st) = reference_pair(&qps[0]);
+            // the same chain, refactorising at every active-set start
+            let mut fresh = StructuredQp::new(
+                &qps[0],
+                StructuredOptions {
+                    reuse_factorisation: false,
+                    ..StructuredOptions::default()
+                },
+            )
+            .unwrap();
             let mut almost = 0;
             for (i, qp) in qps.iter().enumerate() {
                 cl.update(qp).unwrap();
                 assert!(cl.solve(None).status.converged());
                 st.update(qp).unwrap();
                 st.warm_start_next(i > 0);
+                fresh.update(qp).unwrap();
+                fresh.warm_start_next(i > 0);
                 let before = st.as_solved;
+                let reused = st.as_reused;
+                let fresh_before = fresh.as_solved;
                 let rs = st.solve(None);
+                assert!(fresh.solve(None).status.converged());
+                if st.as_reused > reused && st.as_solved > before && fresh.as_solved > fresh_before
+                {
+                    // reuse equals refactorisation: both are the exact solution
+                    let of = qp.objective(fresh.solution());
+                    let os = qp.objective(st.solution());
+                    assert!(
+                        (of - os).abs() <= 1e-9 * of.abs().max(1.0),
+                        "{name} {i}: reused {os} vs refactorised {of}"
+                    );
+                }
                 assert!(rs.status.converged(), "{name} {i}: {:?}", rs.status);
                 let (oc, os) = (qp.objective(cl.solution()), qp.objective(st.solution()));
                 let rel = (oc - os).abs() / oc.abs().max(1.0);
@@ -3526,12 +3610,23 @@ mod tests {
                 }
             }
             eprintln!(
-                "{name} ({n_obs} obstacles): {} of {} QPs by the active-set start, {} factorisations handed on, {almost} AlmostSolved",
+                "{name} ({n_obs} obstacles): {} of {} QPs by the active-set start ({} from the last factorisation), {} factorisations handed on, {almost} AlmostSolved",
                 st.as_solved,
                 qps.len(),
+                st.as_reused,
                 st.as_wasted
             );
             assert!(almost <= 1, "{name}: {almost} QPs AlmostSolved");
+            assert_eq!(fresh.as_reused, 0);
+            if name.starts_with("uav") {
+                // the UAV's active rows do not move between these QPs
+                assert!(
+                    st.as_reused * 2 >= qps.len() as u64,
+                    "{name}: only {} of {} QPs from the last factorisation",
+                    st.as_reused,
+                    qps.len()
+                );
+            }
             // (the unreachable target of t2 keeps more of its QPs in the IPM)
             assert!(
                 st.as_solved * 4 >= qps.len() as u64,
@@ -3542,6 +3637,72 @@ mod tests {
         }
     }
 
+    /// A random multistage QP from the generator seeded by `base + seed` (sizes
+    /// from `seed`), with the generator and a structured backend that has solved
+    /// it cold.
+    fn solved_random_qp(base: u64, seed: u64) -> (rand_chacha::ChaCha8Rng, QpData, StructuredQp) {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(base + seed);
+        let (n, nx, nu, nth) = (
+            2 + seed as usize % 10,
+            1 + seed as usize % 4,
+            1 + seed as usize % 3,
+            seed as usize % 3,
+        );
+        let qp = random_qp(&mut rng, n, nx, nu, nth, false);
+        let mut st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
+        assert_eq!(st.solve(None).status, QpStatus::Solved);
+        (rng, qp, st)
+    }
+
+    /// Reuse of the active-set start's factorisation (module docs) on seeded
+    /// random multistage QPs: after a warm solve, one inequality entry of A moves
+    /// by 0.1 % (the in-place update). Moved inside the factorised guess, the
+    /// factorisation must be dropped; moved outside it, kept. Either way the next
+    /// warm solve must match Clarabel on the new QP, and some of them must have
+    /// been finished from the reused factorisation.
+    #[test]
+    fn factorisation_reuse_follows_the_moved_rows() {
+        use rand::Rng;
+        let (mut reused_ok, mut dropped) = (0u32, 0u32);
+        for seed in 0..60u64 {
+            let (mut rng, mut qp, mut st) = solved_random_qp(5000, seed);
+            st.warm_start_next(true);
+            assert!(st.solve(None).status.converged());
+            let ineq: Vec<usize> = (0..qp.a.nzval.len())
+                .filter(|&t| qp.a.rowval[t] >= qp.n_eq)
+                .collect();
+            for _ in 0..6 {
+                let t = ineq[rng.gen_range(0..ineq.len())];
+                let row = qp.a.rowval[t] - qp.n_eq;
+                qp.a.nzval[t] *= 1.001;
+                let (valid, inside) = (st.as_fact_valid, st.as_fact_act[row]);
+                let in_place = st.in_place_updates;
+                st.update(&qp).unwrap();
+                if st.in_place_updates > in_place {
+                    assert_eq!(st.as_fact_valid, valid && !inside, "seed {seed}");
+                } else {
+                    assert!(!st.as_fact_valid, "seed {seed}: a full update keeps it");
+                }
+                dropped += u32::from(valid && !st.as_fact_valid);
+                let (reused, solved) = (st.as_reused, st.as_solved);
+                st.warm_start_next(true);
+                let r = st.solve(None);
+                assert!(r.status.converged(), "seed {seed}: {:?}", r.status);
+                let cl = clarabel_optimum(&qp);
+                let (oc, os) = (qp.objective(cl.solution()), qp.objective(st.solution()));
+                assert!(
+                    (oc - os).abs() <= 1e-6 * oc.abs().max(1.0),
+                    "seed {seed}: {os} vs clarabel {oc}"
+                );
+                assert!(qp.violation(st.solution()) <= 1e-6, "seed {seed}");
+                reused_ok += u32::from(st.as_reused > reused && st.as_solved > solved);
+            }
+        }
+        eprintln!("factorisation reuse: {reused_ok} solves finished from it, {dropped} dropped");
+        assert!(reused_ok >= 60 && dropped >= 10, "{reused_ok} / {dropped}");
+    }
+
     /// The active-set start on seeded random multistage QPs whose linear cost is
     /// perturbed after a first solve (by 1e-6 … 1 of its size: the active set
     /// changes with the larger ones): the warm solve must match Clarabel on the new
@@ -3549,19 +3710,10 @@ mod tests {
     /// than one factorisation), which exercises the sign update.
     #[test]
     fn active_set_start_on_perturbed_random_qps() {
-        use rand::{Rng, SeedableRng};
+        use rand::Rng;
         let (mut solved, mut corrected, mut total) = (0u64, 0u64, 0u64);
         for seed in 0..150u64 {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1000 + seed);
-            let (n, nx, nu, nth) = (
-                2 + seed as usize % 10,
-                1 + seed as usize % 4,
-                1 + seed as usize % 3,
-                seed as usize % 3,
-            );
-            let mut qp = random_qp(&mut rng, n, nx, nu, nth, false);
-            let mut st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
-            assert_eq!(st.solve(None).status, QpStatus::Solved);
+            let (mut rng, mut qp, mut st) = solved_random_qp(1000, seed);
             for size in [1e-6, 1e-3, 0.1, 1.0] {
                 for q in qp.q.iter_mut() {
                     *q += size * (1.0 + q.abs()) * rng.gen_range(-1.0..1.0);

@@ -191,6 +191,7 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                             warm_start: false,
                             riccati: true,
                             active_set: false,
+                            reuse_factorisation: false,
                         },
                     )
                     .unwrap(),
