@@ -89,6 +89,27 @@ impl Slot {
     }
 }
 
+/// vᵀ M v for a square M of v's size (column-major; the sum runs column by
+/// column, over slices). NaN for a size mismatch.
+fn quad(m: &nalgebra::DMatrix<f64>, v: &[f64]) -> f64 {
+    let n = v.len();
+    if m.nrows() != n || m.ncols() != n {
+        return f64::NAN;
+    }
+    m.as_slice()
+        .chunks_exact(n.max(1))
+        .zip(v)
+        .map(|(col, &vj)| vj * col.iter().zip(v).map(|(a, b)| a * b).sum::<f64>())
+        .sum()
+}
+
+/// out = a − b, entry by entry.
+fn deviation(a: &[f64], b: &[f64], out: &mut [f64]) {
+    for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+        *o = x - y;
+    }
+}
+
 /// Whether a penalty slack σ of weight μ gets the row σ ≥ 0. With ε = 2 and μ > 0 it
 /// does not: min μσ² s.t. σ ≥ ĝ already gives σ = max(0, ĝ), so the row is redundant,
 /// and dropping it removes the complementary pair (σ ≥ ĝ, σ ≥ 0) that an
@@ -849,19 +870,9 @@ impl Problem {
             }
         }
         let mut soft = 0.0;
-        let quad = |m: &nalgebra::DMatrix<f64>, v: &dyn Fn(usize) -> f64, dim: usize| -> f64 {
-            let mut s = 0.0;
-            for i in 0..dim {
-                let vi = v(i);
-                if vi == 0.0 {
-                    continue;
-                }
-                for j in 0..dim {
-                    s += vi * m[(i, j)] * v(j);
-                }
-            }
-            s
-        };
+        // deviations from the artificial steady state (nx, nu ≤ 64, checked above)
+        let mut dx = [0.0; 64];
+        let mut du = [0.0; 64];
         for k in 0..=n {
             let xk = &plan.x[k * nx..(k + 1) * nx];
             if k < n {
@@ -872,8 +883,9 @@ impl Problem {
                         return out;
                     }
                 }
-                out.stage += quad(&d.q, &|i| xk[i] - xa[i], nx);
-                out.stage += quad(&d.r, &|i| uk[i] - ua[i], nu);
+                deviation(xk, xa, &mut dx[..nx]);
+                deviation(uk, ua, &mut du[..nu]);
+                out.stage += quad(&d.q, &dx[..nx]) + quad(&d.r, &du[..nu]);
                 if d.rows_h.nrows() > 0 {
                     let mut mv: f64 = 0.0;
                     for j in 0..d.rows_h.nrows() {
@@ -889,7 +901,8 @@ impl Problem {
                     soft += mv;
                 }
             } else {
-                out.stage += quad(&d.p_term, &|i| xk[i] - xa[i], nx);
+                deviation(xk, xa, &mut dx[..nx]);
+                out.stage += quad(&d.p_term, &dx[..nx]);
             }
             let mut mv: f64 = 0.0;
             for i in 0..nx {
@@ -922,7 +935,7 @@ impl Problem {
             ya[o] = d.y_eq[o] + (0..nth).map(|t| d.m_y[(o, t)] * plan.theta[t]).sum::<f64>()
                 - self.target[o];
         }
-        out.offset = quad(&d.kappa, &|i| ya[i], ny);
+        out.offset = quad(&d.kappa, &ya[..ny]);
         // avoidance
         let mut y = [0.0; 3];
         for p in 0..n + 2 {
@@ -1131,5 +1144,28 @@ impl Problem {
         plan.theta
             .copy_from_slice(&z[lay.theta_off..lay.theta_off + lay.ntheta]);
         plan.x[..nx].copy_from_slice(&z[lay.x(0)..lay.x(0) + nx]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::quad;
+
+    /// The slice-wise vᵀ M v equals nalgebra's product, for non-symmetric M of
+    /// sizes 0 to 12; a size mismatch gives NaN.
+    #[test]
+    fn quad_equals_nalgebra() {
+        for n in 0..=12usize {
+            let m =
+                nalgebra::DMatrix::from_fn(n, n, |i, j| (i as f64 + 1.0) * 0.3 - j as f64 * 0.7);
+            let v: Vec<f64> = (0..n).map(|i| (i as f64 * 1.3).sin()).collect();
+            let dv = nalgebra::DVector::from_column_slice(&v);
+            let want = (dv.transpose() * &m * &dv)[(0, 0)];
+            assert!(
+                (quad(&m, &v) - want).abs() <= 1e-12 * (1.0 + want.abs()),
+                "n = {n}"
+            );
+        }
+        assert!(quad(&nalgebra::DMatrix::zeros(3, 3), &[1.0, 2.0]).is_nan());
     }
 }
