@@ -169,10 +169,20 @@
 //! * The deadline is checked before each iteration; the best iterate so far
 //!   (smallest max of relative residuals and gap) is returned with
 //!   [`QpStatus::Deadline`] (or [`QpStatus::MaxIterations`]).
-//! * Stall: once the best merit is ≤ 1e-5, the best iterate is returned as
-//!   [`QpStatus::AlmostSolved`] after three iterations without a new best, or
-//!   after one once it is within 10·`tol` (the KKT solves are then at their
-//!   rounding floor, and a worse merit is a breakdown).
+//! * Stall: once the best merit is ≤ 1e-5, the solve stops after three
+//!   iterations without a new best, or after one once it is within 10·`tol`
+//!   (the KKT solves are then at their rounding floor, and a worse merit is a
+//!   breakdown). The best iterate is then **polished**: the active set it points
+//!   to, {i : λ_i > s_i}, goes through the loop of the active-set start (guess,
+//!   multiplier iteration, sign update, at most 8 factorisations). If that
+//!   passes the convergence test, the QP is [`QpStatus::Solved`] exactly;
+//!   otherwise the best iterate is returned as [`QpStatus::AlmostSolved`]. Found
+//!   by the warm-started closed-loop test: a ball-on-plate t2 QP whose IPM, at
+//!   α_aff = 0.037 and σ = 0.88, let the corrector raise μ from 5.2e-8 to
+//!   1.4e-5, and stopped 1.6e-5 above Clarabel's objective. Polished, it matches
+//!   Clarabel. Tried as an early exit for every solve (polish once the merit is
+//!   below 1e-2 … 1e-6): ball-on-plate t1 6.82 → 6.46–6.85 factorisations per
+//!   step, UAV unchanged, N = 150 15.19 → 15.47–15.60; not kept.
 //! * Value bound ([`QpSolver::stop_at_value_bound`], for the SQP's confirming
 //!   QP): for any λ ≥ 0 and any feasible x, ½xᵀPx + qᵀx ≥ −½zᵀPz − bᵀ(y, λ) +
 //!   r_dᵀx (expand P(x−z) ⪰ 0 and the rows' signs), so at an iterate with a
@@ -330,6 +340,7 @@ const AS_SOLVES: usize = 4;
 /// Active-set start: dual residual, relative to the tolerance, at which the
 /// multiplier iteration counts as converged.
 const AS_SETTLE_DRES: f64 = 1e-3;
+
 /// Ruiz equilibration passes.
 const RUIZ_ITERS: usize = 4;
 /// Bounds of the equilibration factors.
@@ -1153,6 +1164,13 @@ pub struct StructuredQp {
     lam: Vec<f64>,
     s: Vec<f64>,
     best_z: Vec<f64>,
+    /// The interior-point iterate (z, y, λ, s, A z) that a failed polish
+    /// ([`StructuredQp::active_set_polish`]) restores.
+    pol_z: Vec<f64>,
+    pol_y: Vec<f64>,
+    pol_l: Vec<f64>,
+    pol_s: Vec<f64>,
+    pol_az: Vec<f64>,
     /// The rest of the best iterate (y, λ, s): a solve that ends unconverged
     /// leaves it, not its last iterate, as the next warm start.
     best_y: Vec<f64>,
@@ -1220,6 +1238,11 @@ pub struct StructuredQp {
     /// Active-set starts (since construction) that began from the factorisation
     /// of the previous solve instead of a new one (diagnostics).
     pub as_reused: u64,
+    /// Stalled interior-point solves that the polish finished exactly
+    /// (diagnostics).
+    pub polish_solved: u64,
+    /// Factorisations all polishes spent (diagnostics).
+    pub polish_facts: u64,
     /// A_I alone (CSC, rows 0..mi), for the products that need only the
     /// inequality rows; `ai_nz` maps its entries to A's, `ai_val` holds the scaled
     /// values (refreshed with A's).
@@ -1906,6 +1929,11 @@ impl StructuredQp {
             lam: vec![0.0; mi],
             s: vec![0.0; mi],
             best_z: vec![0.0; n],
+            pol_z: vec![0.0; n],
+            pol_y: vec![0.0; me],
+            pol_l: vec![0.0; mi],
+            pol_s: vec![0.0; mi],
+            pol_az: vec![0.0; me + mi],
             best_y: vec![0.0; me],
             best_l: vec![0.0; mi],
             best_s: vec![0.0; mi],
@@ -1945,6 +1973,8 @@ impl StructuredQp {
             as_fact_valid: false,
             as_fact_act: vec![false; mi],
             as_reused: 0,
+            polish_solved: 0,
+            polish_facts: 0,
             as_solved: 0,
             as_wasted: 0,
             ai_colptr,
@@ -3042,6 +3072,22 @@ impl QpSolver for StructuredQp {
                 // is within STALL_NEAR of the tolerance.
                 let patience = if best <= STALL_NEAR * tol { 1 } else { 3 };
                 if since_best >= patience && best <= REDUCED_TOL {
+                    // before settling for the reduced accuracy, polish the best
+                    // iterate: the active set it points to, solved exactly
+                    if self.opt.active_set && mi > 0 {
+                        self.z.copy_from_slice(&self.best_z);
+                        self.y.copy_from_slice(&self.best_y);
+                        self.lam.copy_from_slice(&self.best_l);
+                        self.s.copy_from_slice(&self.best_s);
+                        let (ok, facts) = self.active_set_polish(deadline);
+                        iters += facts;
+                        self.polish_facts += u64::from(facts);
+                        if ok {
+                            self.polish_solved += 1;
+                            status = QpStatus::Solved;
+                            break;
+                        }
+                    }
                     status = QpStatus::AlmostSolved;
                     break;
                 }
@@ -3246,9 +3292,9 @@ impl StructuredQp {
     /// factorisations spent. On `false` the iterate is meaningless (the caller
     /// re-runs the warm start).
     fn active_set_solve(&mut self, deadline: Option<Instant>) -> (bool, u32) {
-        let (me, mi, tol) = (self.me, self.mi, self.opt.tol);
+        let me = self.me;
         self.load_last_point();
-        for i in 0..mi {
+        for i in 0..self.mi {
             // s̃ = E s of the last point (`ws` holds s̃ / E)
             let act = self.lam[i] > self.ws[i] * self.esc[me + i];
             self.act[i] = act;
@@ -3256,6 +3302,45 @@ impl StructuredQp {
                 self.lam[i] = 0.0;
             }
         }
+        self.active_set_run(deadline)
+    }
+
+    /// The polish (module docs): from the interior-point iterate, the active
+    /// set it points to ({λ_i > s_i}) is tried as in the active-set start. On
+    /// success the iterate is the exact solution; otherwise the interior-point
+    /// iterate and its residual buffers are restored. Returns the same as
+    /// [`StructuredQp::active_set_solve`].
+    fn active_set_polish(&mut self, deadline: Option<Instant>) -> (bool, u32) {
+        self.pol_z.copy_from_slice(&self.z);
+        self.pol_y.copy_from_slice(&self.y);
+        self.pol_l.copy_from_slice(&self.lam);
+        self.pol_s.copy_from_slice(&self.s);
+        self.pol_az.copy_from_slice(&self.az);
+        for i in 0..self.mi {
+            let act = self.lam[i] > self.s[i];
+            self.act[i] = act;
+            if !act {
+                self.lam[i] = 0.0;
+            }
+        }
+        let (ok, facts) = self.active_set_run(deadline);
+        if !ok {
+            self.z.copy_from_slice(&self.pol_z);
+            self.y.copy_from_slice(&self.pol_y);
+            self.lam.copy_from_slice(&self.pol_l);
+            self.s.copy_from_slice(&self.pol_s);
+            self.az.copy_from_slice(&self.pol_az);
+            self.az_ok = true;
+            // the interior-point step reads the residuals of its iterate
+            let _ = self.residuals();
+        }
+        (ok, facts)
+    }
+
+    /// The guess-and-correct loop of the active-set start and the polish, from
+    /// the guess in `act` (with λ = 0 off it) at the point (z, y, λ).
+    fn active_set_run(&mut self, deadline: Option<Instant>) -> (bool, u32) {
+        let (me, mi, tol) = (self.me, self.mi, self.opt.tol);
         let mut az = std::mem::take(&mut self.az);
         self.a_mul(&self.z, &mut az);
         self.az = az;
@@ -3572,7 +3657,7 @@ mod tests {
                 st.warm_start_next(i > 0);
                 fresh.update(qp).unwrap();
                 fresh.warm_start_next(i > 0);
-                let before = st.as_solved;
+                let before = st.as_solved + st.polish_solved;
                 let reused = st.as_reused;
                 let fresh_before = fresh.as_solved;
                 let rs = st.solve(None);
@@ -3591,32 +3676,31 @@ mod tests {
                 let (oc, os) = (qp.objective(cl.solution()), qp.objective(st.solution()));
                 let rel = (oc - os).abs() / oc.abs().max(1.0);
                 let viol = qp.violation(st.solution());
-                // `AlmostSolved` is the interior-point method's stall at its reduced
-                // accuracy (merit ≤ 1e-5, like Clarabel's reduced tolerances): the
-                // warm-started ball-on-plate t2 sequence has one such QP (it stalls
-                // from the same warm point with the active-set start off), held to
-                // that accuracy; every other QP to the 1e-6
-                let lim = if rs.status == QpStatus::AlmostSolved {
-                    almost += 1;
-                    1e-4
-                } else {
-                    1e-6
-                };
-                assert!(rel <= lim, "{name} {i}: objective {os} vs {oc} ({rel:e})");
-                assert!(viol <= lim, "{name} {i}: violation {viol:e}");
-                if st.as_solved > before {
+                // every QP to the 1e-6, the interior-point stalls too: the
+                // warm-started ball-on-plate t2 sequence has two, which the polish
+                // finishes exactly (before it, one ended `AlmostSolved` 1.6e-5 above
+                // Clarabel's objective)
+                almost += u32::from(rs.status == QpStatus::AlmostSolved);
+                assert!(rel <= 1e-6, "{name} {i}: objective {os} vs {oc} ({rel:e})");
+                assert!(viol <= 1e-6, "{name} {i}: violation {viol:e}");
+                if st.as_solved + st.polish_solved > before {
                     // an exact active-set solution: feasible to rounding
                     assert!(viol <= 1e-9, "{name} {i}: active-set violation {viol:e}");
                 }
             }
             eprintln!(
-                "{name} ({n_obs} obstacles): {} of {} QPs by the active-set start ({} from the last factorisation), {} factorisations handed on, {almost} AlmostSolved",
+                "{name} ({n_obs} obstacles): {} of {} QPs by the active-set start ({} from the last factorisation), {} factorisations handed on, {} stalls polished, {almost} AlmostSolved",
                 st.as_solved,
                 qps.len(),
                 st.as_reused,
-                st.as_wasted
+                st.as_wasted,
+                st.polish_solved
             );
-            assert!(almost <= 1, "{name}: {almost} QPs AlmostSolved");
+            assert_eq!(almost, 0, "{name}: {almost} QPs AlmostSolved");
+            if name == "ball_plate_t2.toml" {
+                // the sequence that exercises the polish (measured: 2 stalls)
+                assert!(st.polish_solved >= 1, "{name}: no stall polished");
+            }
             assert_eq!(fresh.as_reused, 0);
             if name.starts_with("uav") {
                 // the UAV's active rows do not move between these QPs
