@@ -13,7 +13,8 @@
 //! sequence, so its warm starts see what the controller process saw. The
 //! plans differ from the recorded ones only by floating-point noise
 //! (same code, same inputs). Prints one line: percentiles of the wall time per
-//! step, SQP and interior-point iterations, and how many steps used 1, 2 or 3 QPs.
+//! step, SQP and interior-point iterations, and how many steps used 1, 2 or 3 QPs,
+//! then the backend's counters ([`controller::qp::SolverCounters`]).
 //! `TRACE_AT=SEQ` prints the solver's trace (every interior-point iteration) for
 //! the step with that sequence number; `REPLAY_FROM=K` skips the first K samples
 //! (the controller then starts cold there); `REPLAY_STEPS=K` stops after K steps;
@@ -180,6 +181,16 @@ fn main() -> anyhow::Result<()> {
         by_qps[3],
         ipm as f64 / n as f64,
         1e3 * total / ipm.max(1) as f64
+    );
+    let c = ctl.solver_counters();
+    println!(
+        "[replay] solver: active-set start finished {} QPs ({} started from the last factorisation, {} factorisations handed on), {} stalls polished, {} in-place updates, {} Riccati fallbacks",
+        c.active_set_solved,
+        c.factorisations_reused,
+        c.active_set_wasted,
+        c.stalls_polished,
+        c.in_place_updates,
+        c.riccati_fallbacks
     );
     let mut it: Vec<u32> = steps.iter().map(|s| s.3).collect();
     it.sort_unstable();

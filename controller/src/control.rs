@@ -304,6 +304,10 @@ impl Controller {
     pub fn last_qp_solution(&self) -> &[f64] {
         self.solver.solution()
     }
+    /// The QP backend's counters since construction (diagnostics).
+    pub fn solver_counters(&self) -> crate::qp::SolverCounters {
+        self.solver.counters()
+    }
     /// The plan returned by the last step (deviation coordinates).
     pub fn plan(&self) -> &Plan {
         &self.prev

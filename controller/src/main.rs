@@ -364,6 +364,10 @@ fn run(a: &RunArgs) -> Result<()> {
         let residence = Percentiles::of(&mut residence_us);
         m.insert("state_hop_us".into(), serde_json::to_value(state_hop)?);
         m.insert("residence_us".into(), serde_json::to_value(residence)?);
+        m.insert(
+            "qp_counters".into(),
+            serde_json::to_value(rt.controller().solver_counters())?,
+        );
     }
     std::fs::write(
         out.join("controller_summary.json"),

@@ -308,6 +308,30 @@ pub trait QpSolver: Send {
     /// tolerance. Backends that cannot tell early (Clarabel 0.11) ignore it and
     /// solve to their tolerance.
     fn stop_at_value_bound(&mut self, _floor: f64) {}
+    /// What the backend did since construction (diagnostics); all zero for a
+    /// backend that does not count.
+    fn counters(&self) -> SolverCounters {
+        SolverCounters::default()
+    }
+}
+
+/// Counters of a [`QpSolver`] since its construction (diagnostics, for replays
+/// and telemetry; see the structured backend's module docs for the methods).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SolverCounters {
+    /// Solves finished by the active-set start.
+    pub active_set_solved: u64,
+    /// Factorisations the active-set start spent on solves it handed on to the
+    /// interior-point method.
+    pub active_set_wasted: u64,
+    /// Active-set starts that began from the previous solve's factorisation.
+    pub factorisations_reused: u64,
+    /// Stalled interior-point solves that the polish finished exactly.
+    pub stalls_polished: u64,
+    /// Updates that took the in-place path (scaling kept).
+    pub in_place_updates: u64,
+    /// Iterations whose Riccati factorisation fell back to the generic one.
+    pub riccati_fallbacks: u64,
 }
 
 /// Settings of the Clarabel backend.

@@ -3268,6 +3268,17 @@ impl QpSolver for StructuredQp {
         self.warm_next = enable;
     }
 
+    fn counters(&self) -> crate::qp::SolverCounters {
+        crate::qp::SolverCounters {
+            active_set_solved: self.as_solved,
+            active_set_wasted: self.as_wasted,
+            factorisations_reused: self.as_reused,
+            stalls_polished: self.polish_solved,
+            in_place_updates: self.in_place_updates,
+            riccati_fallbacks: self.ldl.ric_fallbacks,
+        }
+    }
+
     fn stop_at_value_bound(&mut self, floor: f64) {
         self.value_floor = Some(floor);
     }
@@ -3702,6 +3713,15 @@ mod tests {
                 assert!(st.polish_solved >= 1, "{name}: no stall polished");
             }
             assert_eq!(fresh.as_reused, 0);
+            let c = st.counters();
+            assert_eq!(
+                (
+                    c.active_set_solved,
+                    c.factorisations_reused,
+                    c.stalls_polished
+                ),
+                (st.as_solved, st.as_reused, st.polish_solved)
+            );
             if name.starts_with("uav") {
                 // the UAV's active rows do not move between these QPs
                 assert!(
@@ -3784,6 +3804,8 @@ mod tests {
             }
         }
         eprintln!("factorisation reuse: {reused_ok} solves finished from it, {dropped} dropped");
+        let c = QpSolver::counters(&solved_random_qp(5000, 0).2);
+        assert_eq!((c.active_set_solved, c.factorisations_reused), (0, 0));
         assert!(reused_ok >= 60 && dropped >= 10, "{reused_ok} / {dropped}");
     }
 
