@@ -340,7 +340,6 @@ const AS_SOLVES: usize = 4;
 /// Active-set start: dual residual, relative to the tolerance, at which the
 /// multiplier iteration counts as converged.
 const AS_SETTLE_DRES: f64 = 1e-3;
-
 /// Ruiz equilibration passes.
 const RUIZ_ITERS: usize = 4;
 /// Bounds of the equilibration factors.
@@ -1164,13 +1163,6 @@ pub struct StructuredQp {
     lam: Vec<f64>,
     s: Vec<f64>,
     best_z: Vec<f64>,
-    /// The interior-point iterate (z, y, λ, s, A z) that a failed polish
-    /// ([`StructuredQp::active_set_polish`]) restores.
-    pol_z: Vec<f64>,
-    pol_y: Vec<f64>,
-    pol_l: Vec<f64>,
-    pol_s: Vec<f64>,
-    pol_az: Vec<f64>,
     /// The rest of the best iterate (y, λ, s): a solve that ends unconverged
     /// leaves it, not its last iterate, as the next warm start.
     best_y: Vec<f64>,
@@ -1929,11 +1921,6 @@ impl StructuredQp {
             lam: vec![0.0; mi],
             s: vec![0.0; mi],
             best_z: vec![0.0; n],
-            pol_z: vec![0.0; n],
-            pol_y: vec![0.0; me],
-            pol_l: vec![0.0; mi],
-            pol_s: vec![0.0; mi],
-            pol_az: vec![0.0; me + mi],
             best_y: vec![0.0; me],
             best_l: vec![0.0; mi],
             best_s: vec![0.0; mi],
@@ -3073,7 +3060,8 @@ impl QpSolver for StructuredQp {
                 let patience = if best <= STALL_NEAR * tol { 1 } else { 3 };
                 if since_best >= patience && best <= REDUCED_TOL {
                     // before settling for the reduced accuracy, polish the best
-                    // iterate: the active set it points to, solved exactly
+                    // iterate: the active set it points to, solved exactly (a failed
+                    // polish leaves best_* as they are, for the exit below)
                     if self.opt.active_set && mi > 0 {
                         self.z.copy_from_slice(&self.best_z);
                         self.y.copy_from_slice(&self.best_y);
@@ -3316,17 +3304,13 @@ impl StructuredQp {
         self.active_set_run(deadline)
     }
 
-    /// The polish (module docs): from the interior-point iterate, the active
-    /// set it points to ({λ_i > s_i}) is tried as in the active-set start. On
-    /// success the iterate is the exact solution; otherwise the interior-point
-    /// iterate and its residual buffers are restored. Returns the same as
-    /// [`StructuredQp::active_set_solve`].
+    /// The polish of a stalled solve (module docs, "Termination"): from the
+    /// interior-point iterate in (z, y, λ, s), the active set it points to
+    /// ({λ_i > s_i}) goes through the active-set start's loop. Returns the same
+    /// as [`StructuredQp::active_set_solve`]; on `false` the iterate is
+    /// meaningless (the caller returns the best interior-point iterate, which
+    /// `best_*` still hold).
     fn active_set_polish(&mut self, deadline: Option<Instant>) -> (bool, u32) {
-        self.pol_z.copy_from_slice(&self.z);
-        self.pol_y.copy_from_slice(&self.y);
-        self.pol_l.copy_from_slice(&self.lam);
-        self.pol_s.copy_from_slice(&self.s);
-        self.pol_az.copy_from_slice(&self.az);
         for i in 0..self.mi {
             let act = self.lam[i] > self.s[i];
             self.act[i] = act;
@@ -3334,18 +3318,7 @@ impl StructuredQp {
                 self.lam[i] = 0.0;
             }
         }
-        let (ok, facts) = self.active_set_run(deadline);
-        if !ok {
-            self.z.copy_from_slice(&self.pol_z);
-            self.y.copy_from_slice(&self.pol_y);
-            self.lam.copy_from_slice(&self.pol_l);
-            self.s.copy_from_slice(&self.pol_s);
-            self.az.copy_from_slice(&self.pol_az);
-            self.az_ok = true;
-            // the interior-point step reads the residuals of its iterate
-            let _ = self.residuals();
-        }
-        (ok, facts)
+        self.active_set_run(deadline)
     }
 
     /// The guess-and-correct loop of the active-set start and the polish, from
