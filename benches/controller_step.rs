@@ -6,7 +6,7 @@
 //! * UAV with 2 obstacles at N = 25, 50, 100, 150.
 //!
 //! Before the criterion runs, a plain timing pass prints median / p99 wall
-//! clock, SQP and IPM iteration counts per step over a recorded closed loop
+//! clock, SQP iteration and factorisation counts per step over a recorded closed loop
 //! (criterion reports no p99). Run: `cargo bench --bench controller_step`.
 
 #![allow(missing_docs)] // criterion's macros generate undocumented items
@@ -121,7 +121,7 @@ fn summary(label: &str, case: &mut Case, n: usize) {
     t.sort_by(|a, b| a.partial_cmp(b).unwrap());
     let q = |p: f64| t[((t.len() as f64 - 1.0) * p).round() as usize];
     println!(
-        "[summary] {label:<34} median {:8.3} ms  p99 {:8.3} ms  max {:8.3} ms | QPs/step {:.2}  IPM iters/step {:.1}  in-QP share {:.0}%  ms/IPM-iter {:.3}",
+        "[summary] {label:<34} median {:8.3} ms  p99 {:8.3} ms  max {:8.3} ms | QPs/step {:.2}  factorisations/step {:.1}  in-QP share {:.0}%  ms/factorisation {:.3}",
         q(0.5),
         q(0.99),
         t[t.len() - 1],

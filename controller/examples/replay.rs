@@ -13,7 +13,9 @@
 //! sequence, so its warm starts see what the controller process saw. The
 //! plans differ from the recorded ones only by floating-point noise
 //! (same code, same inputs). Prints one line: percentiles of the wall time per
-//! step, SQP and interior-point iterations, and how many steps used 1, 2 or 3 QPs,
+//! step, SQP iterations and factorisations (`QpOutcome::iterations`: interior-point
+//! iterations, plus the structured backend's active-set factorisations), how many
+//! steps used 1, 2 or 3 QPs,
 //! then the backend's counters ([`controller::qp::SolverCounters`]).
 //! `TRACE_AT=SEQ` prints the solver's trace (every interior-point iteration) for
 //! the step with that sequence number; `REPLAY_FROM=K` skips the first K samples
@@ -168,7 +170,7 @@ fn main() -> anyhow::Result<()> {
     t.sort_by(f64::total_cmp);
     let q = |p: f64| t[((n as f64 - 1.0) * p).round() as usize];
     println!(
-        "[replay] {} ({:?} backend), {n} steps: median {:.3} ms  p90 {:.3}  p99 {:.3}  max {:.3} | QPs/step {:.2} (1/2/3 QPs: {}/{}/{})  IPM iters/step {:.2} | {:.1} µs per IPM iteration",
+        "[replay] {} ({:?} backend), {n} steps: median {:.3} ms  p90 {:.3}  p99 {:.3}  max {:.3} | QPs/step {:.2} (1/2/3 QPs: {}/{}/{})  factorisations/step {:.2} | {:.1} µs per factorisation",
         dir.display(),
         s.controller.solver.qp_backend,
         q(0.5),
@@ -196,7 +198,7 @@ fn main() -> anyhow::Result<()> {
     it.sort_unstable();
     let qi = |p: f64| it[((n as f64 - 1.0) * p).round() as usize];
     println!(
-        "[replay] IPM iterations per step: median {}  p90 {}  p99 {}  max {}",
+        "[replay] factorisations per step: median {}  p90 {}  p99 {}  max {}",
         qi(0.5),
         qi(0.9),
         qi(0.99),
@@ -208,7 +210,7 @@ fn main() -> anyhow::Result<()> {
     {
         steps.sort_by(|a, b| b.0.total_cmp(&a.0));
         for (ms, seq, sqp, ipm, status) in steps.iter().take(k) {
-            println!("  seq {seq}: {ms:.3} ms, {sqp} QPs, {ipm} IPM iterations, {status:?}");
+            println!("  seq {seq}: {ms:.3} ms, {sqp} QPs, {ipm} factorisations, {status:?}");
         }
     }
     Ok(())

@@ -55,7 +55,7 @@ fn main() -> anyhow::Result<()> {
             Duration::from_secs_f64(budget_ms * 1e-3),
         );
         println!(
-            "step {k}: {:?} (last QP {:?}) {:.2} ms, {} QPs, {} IPM iterations",
+            "step {k}: {:?} (last QP {:?}) {:.2} ms, {} QPs, {} factorisations",
             out.status,
             out.last_qp,
             t0.elapsed().as_secs_f64() * 1e3,

@@ -88,6 +88,11 @@
 //!   its residuals from the new data, so its fixed point is still the exact
 //!   solution, and it contracts as before.
 //!
+//! Its first residual evaluation is carried over as well: r_d = P z + q +
+//! Aᵀ(y, λ) does not change when only rows with λ = 0 moved, so only r_p and
+//! bᵀ(y, λ) are recomputed (`residuals_carried`; hover window of the replayed
+//! flight 893 → 817 M instructions, −8.6 %).
+//!
 //! A moved entry inside the guess (an active avoidance row, re-linearised)
 //! changes the matrix by 1e8·Δ(aaᵀ) and drops the factorisation. The reused
 //! start costs no factorisation, and `iterations` counts none for it. Measured
@@ -1230,6 +1235,11 @@ pub struct StructuredQp {
     /// Active-set starts (since construction) that began from the factorisation
     /// of the previous solve instead of a new one (diagnostics).
     pub as_reused: u64,
+    /// The residuals of the last active-set solution, valid while `res_carry`:
+    /// no residual evaluation and no rescaling since (see
+    /// [`StructuredQp::residuals_carried`]).
+    res_last: Residuals,
+    res_carry: bool,
     /// Stalled interior-point solves that the polish finished exactly
     /// (diagnostics).
     pub polish_solved: u64,
@@ -1960,6 +1970,8 @@ impl StructuredQp {
             as_fact_valid: false,
             as_fact_act: vec![false; mi],
             as_reused: 0,
+            res_last: Residuals::default(),
+            res_carry: false,
             polish_solved: 0,
             polish_facts: 0,
             as_solved: 0,
@@ -2156,6 +2168,7 @@ impl StructuredQp {
     /// the warm-start point is kept unscaled.
     fn rescale(&mut self) {
         self.as_fact_valid = false;
+        self.res_carry = false;
         let n = self.n;
         let full = !(self.scaled && self.scaling_holds());
         if full {
@@ -2506,6 +2519,7 @@ impl StructuredQp {
 
     /// Residuals at the current iterate; returns (pres, dres, pobj, dobj) with norms.
     fn residuals(&mut self) -> Residuals {
+        self.res_carry = false;
         let me = self.me;
         let mut az = std::mem::take(&mut self.az);
         if !self.az_ok {
@@ -2534,6 +2548,28 @@ impl StructuredQp {
             qz += q * z;
             rdz += *rd * z;
         }
+        self.az = az;
+        let (by, prel) = self.primal_residuals();
+        let res = Residuals {
+            pres: prel,
+            dres: inf_norm(&self.rd),
+            dscale: dual_scale(&self.q, &pz, &aty),
+            pobj: 0.5 * zpz + qz,
+            dobj: -0.5 * zpz - by + rdz,
+            by,
+            aty_norm: inf_norm(&aty),
+        };
+        self.pz = pz;
+        self.tm = tm;
+        self.aty = aty;
+        res
+    }
+
+    /// r_p = A z (+ s) − b into `rp` from the A z in `az`; returns bᵀ(y, λ) and the
+    /// largest row-wise relative primal residual.
+    fn primal_residuals(&mut self) -> (f64, f64) {
+        let me = self.me;
+        let az = &self.az;
         let mut by = 0.0;
         for ((rp, (a, b)), y) in self.rp[..me]
             .iter_mut()
@@ -2555,27 +2591,31 @@ impl StructuredQp {
         // far bound, ~1e4 after scaling) must not loosen the test of the dynamics
         // rows, whose residual the controller's re-simulated plan accumulates.
         let mut prel = 0.0f64;
-        for ((v, b), a) in self.rp.iter().zip(&self.b).zip(&az) {
+        for ((v, b), a) in self.rp.iter().zip(&self.b).zip(az) {
             // |v| / den > prel ⇔ |v| > prel·den: divide only on a new maximum
             let den = 1.0 + b.abs().max(a.abs());
             if v.abs() > prel * den {
                 prel = prel.max(v.abs() / den);
             }
         }
-        let res = Residuals {
+        (by, prel)
+    }
+
+    /// The residuals at the start of an active-set start that reuses the last
+    /// factorisation (see "Reusing the last factorisation"), from those of the
+    /// last solve's end point: only rows outside the guess moved, where λ = 0, and
+    /// q, P are unchanged, so r_d = P z + q + Aᵀ(y, λ) and its norms are those of
+    /// the last evaluation (z differs by the rounding of its unscaling); r_p and
+    /// bᵀ(y, λ) are recomputed from the new A z and b.
+    fn residuals_carried(&mut self) -> Residuals {
+        let last = self.res_last;
+        let (by, prel) = self.primal_residuals();
+        Residuals {
             pres: prel,
-            dres: inf_norm(&self.rd),
-            dscale: dual_scale(&self.q, &pz, &aty),
-            pobj: 0.5 * zpz + qz,
-            dobj: -0.5 * zpz - by + rdz,
+            dobj: last.dobj + last.by - by,
             by,
-            aty_norm: inf_norm(&aty),
-        };
-        self.az = az;
-        self.pz = pz;
-        self.tm = tm;
-        self.aty = aty;
-        res
+            ..last
+        }
     }
 
     /// Largest step in (0, 1] keeping s + α ds ≥ 0 and λ + α dλ ≥ 0.
@@ -2826,6 +2866,7 @@ impl StructuredQp {
     }
 }
 
+#[derive(Debug, Clone, Copy, Default)]
 struct Residuals {
     /// Largest row-wise relative primal residual.
     pres: f64,
@@ -3341,6 +3382,7 @@ impl StructuredQp {
             for (w, &a) in self.w.iter_mut().zip(&self.act) {
                 *w = if a { AS_W } else { AS_W_OFF };
             }
+            let mut carry = false;
             if facts == 0
                 && self.opt.reuse_factorisation
                 && self.as_fact_valid
@@ -3350,6 +3392,7 @@ impl StructuredQp {
                 // moved only outside the guess: the multiplier iteration below
                 // corrects for that (its residuals use the new data)
                 self.as_reused += 1;
+                carry = self.res_carry;
             } else {
                 facts += 1;
                 self.assemble_factor();
@@ -3363,7 +3406,11 @@ impl StructuredQp {
             let mut settled = None;
             for _ in 0..AS_SOLVES {
                 self.pin_active_set();
-                let r = self.residuals();
+                let r = if std::mem::take(&mut carry) {
+                    self.residuals_carried()
+                } else {
+                    self.residuals()
+                };
                 if !(r.pres.is_finite() && r.dres.is_finite()) {
                     return (false, facts);
                 }
@@ -3433,6 +3480,11 @@ impl StructuredQp {
             let r = if clamped { self.residuals() } else { last };
             let (gap, gap_rel) = self.gaps(&r);
             let ok = r.pres <= tol && r.dres <= tol * r.dscale && (gap <= tol || gap_rel <= tol);
+            if ok {
+                // r_d and its norms of this end point, for the next reused start
+                self.res_last = r;
+                self.res_carry = true;
+            }
             return (ok, facts);
         }
         (false, facts)
@@ -3741,7 +3793,7 @@ mod tests {
     #[test]
     fn factorisation_reuse_follows_the_moved_rows() {
         use rand::Rng;
-        let (mut reused_ok, mut dropped) = (0u32, 0u32);
+        let (mut reused_ok, mut dropped, mut carried) = (0u32, 0u32, 0u32);
         for seed in 0..60u64 {
             let (mut rng, mut qp, mut st) = solved_random_qp(5000, seed);
             st.warm_start_next(true);
@@ -3762,6 +3814,34 @@ mod tests {
                     assert!(!st.as_fact_valid, "seed {seed}: a full update keeps it");
                 }
                 dropped += u32::from(valid && !st.as_fact_valid);
+                if st.as_fact_valid && st.res_carry {
+                    carried += 1;
+                    // the carried residuals of a reused start equal the evaluated ones
+                    let mut c = st.clone();
+                    c.load_last_point();
+                    for i in 0..c.mi {
+                        c.act[i] = c.lam[i] > c.ws[i] * c.esc[c.me + i];
+                        if !c.act[i] {
+                            c.lam[i] = 0.0;
+                        }
+                    }
+                    let mut az = std::mem::take(&mut c.az);
+                    c.a_mul(&c.z, &mut az);
+                    c.az = az;
+                    c.az_ok = true;
+                    c.pin_active_set();
+                    let (a, b) = (c.residuals_carried(), c.residuals());
+                    let close =
+                        |x: f64, y: f64| (x - y).abs() <= 1e-12 * (1.0 + x.abs().max(y.abs()));
+                    assert!(
+                        close(a.pres, b.pres) && close(a.dobj, b.dobj) && close(a.pobj, b.pobj),
+                        "seed {seed}: carried {a:?} vs {b:?}"
+                    );
+                    assert!(
+                        (a.dres - b.dres).abs() <= 1e-12 * (1.0 + b.dscale),
+                        "seed {seed}: {a:?} vs {b:?}"
+                    );
+                }
                 let (reused, solved) = (st.as_reused, st.as_solved);
                 st.warm_start_next(true);
                 let r = st.solve(None);
@@ -3776,7 +3856,10 @@ mod tests {
                 reused_ok += u32::from(st.as_reused > reused && st.as_solved > solved);
             }
         }
-        eprintln!("factorisation reuse: {reused_ok} solves finished from it, {dropped} dropped");
+        eprintln!(
+            "factorisation reuse: {reused_ok} solves finished from it, {dropped} dropped, {carried} carried residuals checked"
+        );
+        assert!(carried >= 60, "{carried}");
         let c = QpSolver::counters(&solved_random_qp(5000, 0).2);
         assert_eq!((c.active_set_solved, c.factorisations_reused), (0, 0));
         assert!(reused_ok >= 60 && dropped >= 10, "{reused_ok} / {dropped}");
