@@ -734,19 +734,24 @@ impl Problem {
     pub fn simulate(&self, plan: &mut Plan) {
         let d = &self.design;
         let (nx, nu) = (d.nx, d.nu);
+        // column by column (A and B are column-major): each x_{k+1,i} is summed
+        // in the order j = 0.. of A, then of B, as a row-wise dot product would
+        let (ca, cb) = (d.a.as_slice(), d.b.as_slice());
         for k in 0..d.horizon {
             let (cur, next) = plan.x.split_at_mut((k + 1) * nx);
-            let xk = &cur[k * nx..];
+            let xk = &cur[k * nx..(k + 1) * nx];
             let uk = &plan.u[k * nu..(k + 1) * nu];
-            for i in 0..nx {
-                let mut s = 0.0;
-                for j in 0..nx {
-                    s += d.a[(i, j)] * xk[j];
+            let next = &mut next[..nx];
+            next.fill(0.0);
+            for (col, &v) in ca.chunks_exact(nx.max(1)).zip(xk) {
+                for (o, c) in next.iter_mut().zip(col) {
+                    *o += c * v;
                 }
-                for j in 0..nu {
-                    s += d.b[(i, j)] * uk[j];
+            }
+            for (col, &v) in cb.chunks_exact(nx.max(1)).zip(uk) {
+                for (o, c) in next.iter_mut().zip(col) {
+                    *o += c * v;
                 }
-                next[i] = s;
             }
         }
     }
