@@ -170,7 +170,7 @@ fn main() -> anyhow::Result<()> {
     t.sort_by(f64::total_cmp);
     let q = |p: f64| t[((n as f64 - 1.0) * p).round() as usize];
     println!(
-        "[replay] {} ({:?} backend), {n} steps: median {:.3} ms  p90 {:.3}  p99 {:.3}  max {:.3} | QPs/step {:.2} (1/2/3 QPs: {}/{}/{})  factorisations/step {:.2} | {:.1} µs per factorisation",
+        "[replay] {} ({:?} backend), {n} steps: median {:.3} ms  p90 {:.3}  p99 {:.3}  max {:.3} | QPs/step {:.2} (1/2/3 QPs: {}/{}/{})  factorisations/step {:.2} | {:.1} µs per factorisation (whole steps)",
         dir.display(),
         s.controller.solver.qp_backend,
         q(0.5),

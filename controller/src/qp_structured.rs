@@ -3332,6 +3332,13 @@ impl StructuredQp {
     /// factorisations spent. On `false` the iterate is meaningless (the caller
     /// re-runs the warm start).
     fn active_set_solve(&mut self, deadline: Option<Instant>) -> (bool, u32) {
+        self.guess_from_last_point();
+        self.active_set_run(deadline)
+    }
+
+    /// Loads the last solve's end point and guesses its active set,
+    /// 𝒜 = {λ_i > s̃_i}, with λ = 0 off it.
+    fn guess_from_last_point(&mut self) {
         let me = self.me;
         self.load_last_point();
         for i in 0..self.mi {
@@ -3342,7 +3349,14 @@ impl StructuredQp {
                 self.lam[i] = 0.0;
             }
         }
-        self.active_set_run(deadline)
+    }
+
+    /// A z of the current z into `az`, which the residuals then use as it is.
+    fn fresh_az(&mut self) {
+        let mut az = std::mem::take(&mut self.az);
+        self.a_mul(&self.z, &mut az);
+        self.az = az;
+        self.az_ok = true;
     }
 
     /// The polish of a stalled solve (module docs, "Termination"): from the
@@ -3366,10 +3380,7 @@ impl StructuredQp {
     /// the guess in `act` (with λ = 0 off it) at the point (z, y, λ).
     fn active_set_run(&mut self, deadline: Option<Instant>) -> (bool, u32) {
         let (me, mi, tol) = (self.me, self.mi, self.opt.tol);
-        let mut az = std::mem::take(&mut self.az);
-        self.a_mul(&self.z, &mut az);
-        self.az = az;
-        self.az_ok = true;
+        self.fresh_az();
         self.rc.fill(0.0);
         self.sinv.fill(0.0);
         let mut facts = 0u32;
@@ -3766,19 +3777,30 @@ mod tests {
         }
     }
 
-    /// A random multistage QP from the generator seeded by `base + seed` (sizes
-    /// from `seed`), with the generator and a structured backend that has solved
-    /// it cold.
-    fn solved_random_qp(base: u64, seed: u64) -> (rand_chacha::ChaCha8Rng, QpData, StructuredQp) {
+    /// A random feasible multistage QP from the generator seeded by `rng_seed`,
+    /// with sizes from `seed` (horizon `n_min + seed % n_span`), and the generator.
+    fn seeded_qp(
+        rng_seed: u64,
+        seed: u64,
+        n_min: usize,
+        n_span: usize,
+    ) -> (rand_chacha::ChaCha8Rng, QpData) {
         use rand::SeedableRng;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(base + seed);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(rng_seed);
         let (n, nx, nu, nth) = (
-            2 + seed as usize % 10,
+            n_min + seed as usize % n_span,
             1 + seed as usize % 4,
             1 + seed as usize % 3,
             seed as usize % 3,
         );
         let qp = random_qp(&mut rng, n, nx, nu, nth, false);
+        (rng, qp)
+    }
+
+    /// [`seeded_qp`] from the generator seeded by `base + seed` (horizon
+    /// 2 + seed % 10), with a structured backend that has solved it cold.
+    fn solved_random_qp(base: u64, seed: u64) -> (rand_chacha::ChaCha8Rng, QpData, StructuredQp) {
+        let (rng, qp) = seeded_qp(base + seed, seed, 2, 10);
         let mut st = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
         assert_eq!(st.solve(None).status, QpStatus::Solved);
         (rng, qp, st)
@@ -3818,17 +3840,8 @@ mod tests {
                     carried += 1;
                     // the carried residuals of a reused start equal the evaluated ones
                     let mut c = st.clone();
-                    c.load_last_point();
-                    for i in 0..c.mi {
-                        c.act[i] = c.lam[i] > c.ws[i] * c.esc[c.me + i];
-                        if !c.act[i] {
-                            c.lam[i] = 0.0;
-                        }
-                    }
-                    let mut az = std::mem::take(&mut c.az);
-                    c.a_mul(&c.z, &mut az);
-                    c.az = az;
-                    c.az_ok = true;
+                    c.guess_from_last_point();
+                    c.fresh_az();
                     c.pin_active_set();
                     let (a, b) = (c.residuals_carried(), c.residuals());
                     let close =
@@ -4434,18 +4447,10 @@ mod tests {
     /// lower bound up to its first-order error.
     #[test]
     fn value_bound_stops_only_below_the_optimum() {
-        use rand::SeedableRng;
         let (mut early, mut total, mut saved) = (0, 0, 0);
         let mut worst_above = f64::NEG_INFINITY;
         for seed in 0..300u64 {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            let (n, nx, nu, nth) = (
-                1 + seed as usize % 11,
-                1 + seed as usize % 4,
-                1 + seed as usize % 3,
-                seed as usize % 3,
-            );
-            let qp = random_qp(&mut rng, n, nx, nu, nth, false);
+            let (_, qp) = seeded_qp(seed, seed, 1, 11);
             let cl = clarabel_optimum(&qp);
             let pstar = qp.objective(cl.solution()) + qp.obj_offset;
             let scale = 1.0 + pstar.abs();
