@@ -67,6 +67,20 @@
 //! 2. Update the guess from the signs: an active row with λ_i < −tol leaves, an
 //!    inactive row violated by more than tol (row-relative) joins. Then
 //!    refactorise, at most 8 factorisations in all.
+//!
+//!    **Early flips.** The signs are read as soon as the point meets the
+//!    interior-point method's own tolerance (relative residuals ≤ tol), usually
+//!    after the first step, not only once it has settled: a guess that is about
+//!    to change needs no second step. A point short of that tolerance settles
+//!    first, because a step that contracts poorly (the ball-on-plate's, at times)
+//!    gives signs that send the guess astray: reading them after every step cost
+//!    the ball-on-plate 14 % more factorisations. The final guess is still settled
+//!    and certified as in 3. `StructuredOptions::early_flips` (default `true`)
+//!    turns it off. Measured with callgrind (replay, no deadline):
+//!    obstacle-crossing window of the UAV flight (steps 755–814) 1626 → 1526 M
+//!    instructions (−6.2 %), 300-step take-off 4.00 → 3.87 G (−3.2 %),
+//!    ball-on-plate t1 159.4 → 152.3 M (−4.4 %), hover window unchanged (809 →
+//!    807 M).
 //! 3. A guess that no longer changes gives s = max(b − Az, 0) off 𝒜 and
 //!    λ = max(λ, 0) on 𝒜. This point is returned as [`QpStatus::Solved`] only if it
 //!    passes the interior-point method's own convergence test below. It is then
@@ -248,6 +262,11 @@ pub struct StructuredOptions {
     /// "Active-set start"); `false` refactorises every time (the second
     /// formulation the tests compare against).
     pub reuse_factorisation: bool,
+    /// Let the active-set start change its guess as soon as one step of its
+    /// multiplier iteration shows a wrong sign, instead of settling the point
+    /// first (see "Active-set start"); `false` settles every guess (the second
+    /// formulation the tests compare against).
+    pub early_flips: bool,
 }
 
 impl Default for StructuredOptions {
@@ -259,6 +278,7 @@ impl Default for StructuredOptions {
             riccati: true,
             active_set: true,
             reuse_factorisation: true,
+            early_flips: true,
         }
     }
 }
@@ -274,6 +294,7 @@ impl StructuredOptions {
             riccati: true,
             active_set: true,
             reuse_factorisation: true,
+            early_flips: true,
         }
     }
 }
@@ -3415,7 +3436,8 @@ impl StructuredQp {
             // λ = 0 on the others, so its fixed point is the exact solution; with
             // the weights above it contracts by ~1e-8 per step.
             let mut settled = None;
-            for _ in 0..AS_SOLVES {
+            let mut flipped = false;
+            for solves in 0..AS_SOLVES {
                 self.pin_active_set();
                 let r = if std::mem::take(&mut carry) {
                     self.residuals_carried()
@@ -3427,6 +3449,18 @@ impl StructuredQp {
                 }
                 if r.pres <= 0.1 * tol && r.dres <= AS_SETTLE_DRES * tol * r.dscale {
                     settled = Some(r);
+                    break;
+                }
+                if self.opt.early_flips
+                    && solves > 0
+                    && r.pres <= tol
+                    && r.dres <= tol * r.dscale
+                    && self.flip_signs(tol * r.dscale)
+                {
+                    // A point that meets the IPM's own tolerance already shows rows
+                    // whose sign is wrong: the guess changes, so the step that would
+                    // settle a point about to be left is skipped.
+                    flipped = true;
                     break;
                 }
                 // r_c = 0 (and 1 ⊘ s unused): rhs_z = −r_d − A_Iᵀ W r_i
@@ -3450,28 +3484,15 @@ impl StructuredQp {
                 }
                 self.tm = tm;
             }
+            if flipped {
+                continue;
+            }
             let Some(last) = settled else {
                 // the guess is inconsistent (more active rows than the QP can meet
                 // at once, or a degenerate set): the interior-point method takes over
                 return (false, facts);
             };
-            let dscale = last.dscale;
-            // the signs: an active row with λ < 0 leaves, a violated inactive row joins
-            let mut changed = false;
-            for i in 0..mi {
-                let r = me + i;
-                if self.act[i] {
-                    if self.lam[i] < -tol * dscale {
-                        self.act[i] = false;
-                        self.lam[i] = 0.0;
-                        changed = true;
-                    }
-                } else if self.az[r] - self.b[r] > tol * (1.0 + self.b[r].abs()) {
-                    self.act[i] = true;
-                    changed = true;
-                }
-            }
-            if changed {
+            if self.flip_signs(tol * last.dscale) {
                 continue;
             }
             // a point of the IPM: s ≥ 0, λ ≥ 0, certified by its own test (the
@@ -3499,6 +3520,28 @@ impl StructuredQp {
             return (ok, facts);
         }
         (false, facts)
+    }
+
+    /// The active-set start's sign update: an active row with λ < −`lam_thr` leaves
+    /// (λ = 0), an inactive row that A z violates by more than the tolerance joins.
+    /// Returns whether the guess changed.
+    fn flip_signs(&mut self, lam_thr: f64) -> bool {
+        let (me, tol) = (self.me, self.opt.tol);
+        let mut changed = false;
+        for i in 0..self.mi {
+            let r = me + i;
+            if self.act[i] {
+                if self.lam[i] < -lam_thr {
+                    self.act[i] = false;
+                    self.lam[i] = 0.0;
+                    changed = true;
+                }
+            } else if self.az[r] - self.b[r] > tol * (1.0 + self.b[r].abs()) {
+                self.act[i] = true;
+                changed = true;
+            }
+        }
+        changed
     }
 
     /// s = 0 on the rows guessed active, s = b − A z and λ = 0 on the others (so
@@ -3675,7 +3718,7 @@ mod tests {
     /// The active-set start on the consecutive QPs of a closed loop (every SQP
     /// iteration, warm-started as the controller does): every solve matches
     /// Clarabel, and the active-set start finishes at least a quarter of them
-    /// on its own (measured: 25 of 30, 25 of 30, 26 of 40, 12 of 40).
+    /// on its own (measured: 25 of 30, 25 of 30, 26 of 40, 18 of 40).
     #[test]
     fn active_set_start_matches_clarabel_on_closed_loops() {
         for (name, steps, n_obs) in [
@@ -3687,11 +3730,13 @@ mod tests {
             let s = scenario(name);
             let qps = record_qps(&s, steps, n_obs, 1);
             let (mut cl, mut st) = reference_pair(&qps[0]);
-            // the same chain, refactorising at every active-set start
+            // the same chain, refactorising at every active-set start and settling
+            // every guess before its signs are looked at
             let mut fresh = StructuredQp::new(
                 &qps[0],
                 StructuredOptions {
                     reuse_factorisation: false,
+                    early_flips: false,
                     ..StructuredOptions::default()
                 },
             )
@@ -3711,7 +3756,8 @@ mod tests {
                 assert!(fresh.solve(None).status.converged());
                 if st.as_reused > reused && st.as_solved > before && fresh.as_solved > fresh_before
                 {
-                    // reuse equals refactorisation: both are the exact solution
+                    // reuse and early flips equal refactorisation and settling: both
+                    // are the exact solution
                     let of = qp.objective(fresh.solution());
                     let os = qp.objective(st.solution());
                     assert!(
@@ -3724,7 +3770,7 @@ mod tests {
                 let rel = (oc - os).abs() / oc.abs().max(1.0);
                 let viol = qp.violation(st.solution());
                 // every QP to the 1e-6, the interior-point stalls too: the
-                // warm-started ball-on-plate t2 sequence has two, which the polish
+                // warm-started ball-on-plate t2 sequence has one or two, which the polish
                 // finishes exactly (before it, one ended `AlmostSolved` 1.6e-5 above
                 // Clarabel's objective)
                 almost += u32::from(rs.status == QpStatus::AlmostSolved);
@@ -3745,8 +3791,10 @@ mod tests {
             );
             assert_eq!(almost, 0, "{name}: {almost} QPs AlmostSolved");
             if name == "ball_plate_t2.toml" {
-                // the sequence that exercises the polish (measured: 2 stalls)
+                // the sequence that exercises the polish (measured: 1 stall with
+                // early flips, 2 without)
                 assert!(st.polish_solved >= 1, "{name}: no stall polished");
+                assert!(fresh.polish_solved >= 1, "{name}: no stall polished");
             }
             assert_eq!(fresh.as_reused, 0);
             let c = st.counters();

@@ -192,6 +192,7 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                             riccati: true,
                             active_set: false,
                             reuse_factorisation: false,
+                            early_flips: false,
                         },
                     )
                     .unwrap(),
