@@ -262,10 +262,11 @@ pub struct StructuredOptions {
     /// "Active-set start"); `false` refactorises every time (the second
     /// formulation the tests compare against).
     pub reuse_factorisation: bool,
-    /// Let the active-set start change its guess as soon as one step of its
-    /// multiplier iteration shows a wrong sign, instead of settling the point
-    /// first (see "Active-set start"); `false` settles every guess (the second
-    /// formulation the tests compare against).
+    /// Let the active-set start change its guess as soon as its multiplier
+    /// iteration's point meets the interior-point tolerance and shows a wrong
+    /// sign, instead of settling the point first (see "Active-set start", early
+    /// flips); `false` settles every guess (the second formulation the tests
+    /// compare against).
     pub early_flips: bool,
 }
 
