@@ -112,7 +112,9 @@
 //! start costs no factorisation, and `iterations` counts none for it. Measured
 //! (replay, no deadline): the whole UAV flight needs 1.00 factorisations per
 //! step instead of 1.64, and the median step takes 1.34 instead of 2.01 ms. The
-//! ball-on-plate never reuses: its active avoidance rows move at every QP.
+//! ball-on-plate t1 recording (15 s, mostly its transient) never reuses, because
+//! its active avoidance rows move at every QP there. At its set point it does:
+//! over a 75 s run, 233 of 330 QPs started from the last factorisation.
 //!
 //! Measured by replaying recorded runs (`replay`, no deadline):
 //! * UAV, whole flight: the active-set start finishes 17 675 of 17 691 QPs. The
