@@ -3408,7 +3408,7 @@ impl StructuredQp {
         self.rc.fill(0.0);
         self.sinv.fill(0.0);
         let mut facts = 0u32;
-        while facts < AS_FACT_MAX {
+        'guess: while facts < AS_FACT_MAX {
             if let Some(dl) = deadline
                 && Instant::now() >= dl
             {
@@ -3439,7 +3439,6 @@ impl StructuredQp {
             // λ = 0 on the others, so its fixed point is the exact solution; with
             // the weights above it contracts by ~1e-8 per step.
             let mut settled = None;
-            let mut flipped = false;
             for solves in 0..AS_SOLVES {
                 self.pin_active_set();
                 let r = if std::mem::take(&mut carry) {
@@ -3458,13 +3457,12 @@ impl StructuredQp {
                     && solves > 0
                     && r.pres <= tol
                     && r.dres <= tol * r.dscale
-                    && self.flip_signs(tol * r.dscale)
+                    && self.flip_signs(r.dscale)
                 {
                     // A point that meets the IPM's own tolerance already shows rows
                     // whose sign is wrong: the guess changes, so the step that would
                     // settle a point about to be left is skipped.
-                    flipped = true;
-                    break;
+                    continue 'guess;
                 }
                 // r_c = 0 (and 1 ⊘ s unused): rhs_z = −r_d − A_Iᵀ W r_i
                 self.build_rhs();
@@ -3487,15 +3485,12 @@ impl StructuredQp {
                 }
                 self.tm = tm;
             }
-            if flipped {
-                continue;
-            }
             let Some(last) = settled else {
                 // the guess is inconsistent (more active rows than the QP can meet
                 // at once, or a degenerate set): the interior-point method takes over
                 return (false, facts);
             };
-            if self.flip_signs(tol * last.dscale) {
+            if self.flip_signs(last.dscale) {
                 continue;
             }
             // a point of the IPM: s ≥ 0, λ ≥ 0, certified by its own test (the
@@ -3525,11 +3520,12 @@ impl StructuredQp {
         (false, facts)
     }
 
-    /// The active-set start's sign update: an active row with λ < −`lam_thr` leaves
-    /// (λ = 0), an inactive row that A z violates by more than the tolerance joins.
-    /// Returns whether the guess changed.
-    fn flip_signs(&mut self, lam_thr: f64) -> bool {
+    /// The active-set start's sign update: an active row with λ < −tol·`dscale`
+    /// leaves (λ = 0), an inactive row that A z violates by more than the tolerance
+    /// (row-relative) joins. Returns whether the guess changed.
+    fn flip_signs(&mut self, dscale: f64) -> bool {
         let (me, tol) = (self.me, self.opt.tol);
+        let lam_thr = tol * dscale;
         let mut changed = false;
         for i in 0..self.mi {
             let r = me + i;
