@@ -77,7 +77,14 @@ fn statuses(path: &Path) -> Vec<(u64, String)> {
 fn controller_killed_plant_holds_safe_input_and_finishes() {
     ensure_binaries();
     let out = temp_out("fault-ctrl");
-    let sc = scenario_copy("ball_plate_t1", &out, &[]);
+    // 300 s (1201 steps): long enough that the kill lands mid-run even when the
+    // controller steps in tens of microseconds (the 61 steps of the 15 s scenario
+    // could finish before controller.csv showed 12 rows)
+    let sc = scenario_copy(
+        "ball_plate_t1",
+        &out,
+        &[("duration_s = 15.0", "duration_s = 300.0")],
+    );
     let prefix = unique("fault-ctrl");
     let t0 = Instant::now();
     let mut sup = supervise(&sc, &out, &prefix);
@@ -103,7 +110,7 @@ fn controller_killed_plant_holds_safe_input_and_finishes() {
         "{reasons}"
     );
     // The plant kept simulating and recording to the end, holding its safe input (flag 8).
-    assert_eq!(s["steps"], 61, "{s:#}");
+    assert_eq!(s["steps"], 1201, "{s:#}");
     let p = read_json(&out.join("plant_summary.json"));
     assert_eq!(p["controller_lost"], true, "{p:#}");
     let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
