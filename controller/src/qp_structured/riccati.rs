@@ -86,6 +86,10 @@ use super::{BlockLdl, DYN_DELTA, DYN_EPS};
 /// without the test, the recursion overflows.
 const RIC_CANCEL: f64 = 1e10;
 
+/// Width of a stage block from which its work matrix is cleared column by
+/// column (lower triangle only) instead of whole.
+const TRI_FILL_MIN: usize = 16;
+
 /// An inequality row of a closed-form slack v: β v (+ α x_j) ≤ b.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct SlackRow {
@@ -492,7 +496,17 @@ impl Plan {
             let nr = b.nr;
             let (tk, tnext) = self.t.split_at_mut(b.toff + nt * nt);
             let tk = &mut tk[b.toff..];
-            tk.fill(0.0);
+            // Only the lower triangle (column c from row c on) is ever read: a large
+            // block clears just that (obstacle window of the UAV flight: −2.4 %
+            // instructions), a small one in one pass (per-column passes cost the
+            // ball-on-plate's 10- to 20-wide blocks more than they save).
+            if nt >= TRI_FILL_MIN {
+                for c in 0..nt {
+                    tk[c * nt + c..(c + 1) * nt].fill(0.0);
+                }
+            } else {
+                tk.fill(0.0);
+            }
             for &(ti, l) in &b.gath {
                 tk[ti as usize] = ldl.m[l as usize];
             }
