@@ -68,19 +68,22 @@
 //!    inactive row violated by more than tol (row-relative) joins. Then
 //!    refactorise, at most 8 factorisations in all.
 //!
-//!    **Early flips.** The signs are read as soon as the point meets the
-//!    interior-point method's own tolerance (relative residuals ≤ tol), usually
-//!    after the first step, not only once it has settled: a guess that is about
-//!    to change needs no second step. A point short of that tolerance settles
-//!    first, because a step that contracts poorly (the ball-on-plate's, at times)
-//!    gives signs that send the guess astray: reading them after every step cost
-//!    the ball-on-plate 14 % more factorisations. The final guess is still settled
-//!    and certified as in 3. `StructuredOptions::early_flips` (default `true`)
-//!    turns it off. Measured with callgrind (replay, no deadline):
-//!    obstacle-crossing window of the UAV flight (steps 755–814) 1626 → 1526 M
-//!    instructions (−6.2 %), 300-step take-off 4.00 → 3.87 G (−3.2 %),
-//!    ball-on-plate t1 159.4 → 152.3 M (−4.4 %), hover window unchanged (809 →
-//!    807 M).
+//!    **Early flips.** The signs are read as soon as the point comes within ten
+//!    times the interior-point method's own tolerance (relative residuals
+//!    ≤ 10·tol), usually after the first step, not only once it has settled: a
+//!    guess that is about to change needs no second step. A point short of that
+//!    settles first, because a step that contracts poorly (the ball-on-plate's,
+//!    at times) gives signs that send the guess astray: reading them after every
+//!    step cost the ball-on-plate 14 % more factorisations. The final guess is
+//!    still settled and certified as in 3. `StructuredOptions::early_flips`
+//!    (default `true`) turns it off. Measured with callgrind (replay, no
+//!    deadline), against settling every guess: obstacle-crossing window of the
+//!    UAV flight (steps 755–814) 1626 → 1526 M instructions (−6.2 %) at a
+//!    threshold of tol, 1480 → 1397 M (−5.6 %) more from tol to 10·tol (the
+//!    first step often ends at 1–5·tol; 100·tol to 1e5·tol gain nothing more);
+//!    300-step take-off 4.00 → 3.87 G, then 3.77 → 3.73 G; ball-on-plate t1
+//!    159.4 → 152.3 M, then unchanged (151.0 M); hover window unchanged (809 →
+//!    805 M).
 //! 3. A guess that no longer changes gives s = max(b − Az, 0) off 𝒜 and
 //!    λ = max(λ, 0) on 𝒜. This point is returned as [`QpStatus::Solved`] only if it
 //!    passes the interior-point method's own convergence test below. It is then
@@ -265,7 +268,7 @@ pub struct StructuredOptions {
     /// formulation the tests compare against).
     pub reuse_factorisation: bool,
     /// Let the active-set start change its guess as soon as its multiplier
-    /// iteration's point meets the interior-point tolerance and shows a wrong
+    /// iteration's point comes within 10× the interior-point tolerance and shows a wrong
     /// sign, instead of settling the point first (see "Active-set start", early
     /// flips); `false` settles every guess (the second formulation the tests
     /// compare against).
@@ -369,6 +372,10 @@ const AS_SOLVES: usize = 4;
 /// Active-set start: dual residual, relative to the tolerance, at which the
 /// multiplier iteration counts as converged.
 const AS_SETTLE_DRES: f64 = 1e-3;
+/// Active-set start, early flips: the signs of a point are read once its
+/// relative residuals are within this multiple of the tolerance (module docs,
+/// "Active-set start", step 2).
+const EARLY_FLIP_TOL: f64 = 10.0;
 /// Ruiz equilibration passes.
 const RUIZ_ITERS: usize = 4;
 /// Bounds of the equilibration factors.
@@ -3455,11 +3462,11 @@ impl StructuredQp {
                 }
                 if self.opt.early_flips
                     && solves > 0
-                    && r.pres <= tol
-                    && r.dres <= tol * r.dscale
+                    && r.pres <= EARLY_FLIP_TOL * tol
+                    && r.dres <= EARLY_FLIP_TOL * tol * r.dscale
                     && self.flip_signs(r.dscale)
                 {
-                    // A point that meets the IPM's own tolerance already shows rows
+                    // A point within 10× the IPM's own tolerance already shows rows
                     // whose sign is wrong: the guess changes, so the step that would
                     // settle a point about to be left is skipped.
                     continue 'guess;
