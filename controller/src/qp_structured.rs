@@ -84,6 +84,12 @@
 //!    300-step take-off 4.00 → 3.87 G, then 3.77 → 3.73 G; ball-on-plate t1
 //!    159.4 → 152.3 M, then unchanged (151.0 M); hover window unchanged (809 →
 //!    805 M).
+//!
+//!    A change of guess leaves the point where it is, so the new guess's first
+//!    residual evaluation reuses the last one's products P z and Aᵀ(y, λ); only
+//!    the leaving rows' multipliers (set to 0) are taken out of Aᵀ(y, λ)
+//!    (`flip_signs`). Obstacle window 1397 → 1369 M (−2.0 %), ball-on-plate t1
+//!    151.0 → 149.9 M.
 //! 3. A guess that no longer changes gives s = max(b − Az, 0) off 𝒜 and
 //!    λ = max(λ, 0) on 𝒜. This point is returned as [`QpStatus::Solved`] only if it
 //!    passes the interior-point method's own convergence test below. It is then
@@ -2550,20 +2556,34 @@ impl StructuredQp {
 
     /// Residuals at the current iterate; returns (pres, dres, pobj, dobj) with norms.
     fn residuals(&mut self) -> Residuals {
-        self.res_carry = false;
         let me = self.me;
-        let mut az = std::mem::take(&mut self.az);
         if !self.az_ok {
+            let mut az = std::mem::take(&mut self.az);
             self.a_mul(&self.z, &mut az);
+            self.az = az;
             self.az_ok = true;
         }
         let mut pz = std::mem::take(&mut self.pz);
         self.p_mul(&self.z, &mut pz);
+        self.pz = pz;
         let mut tm = std::mem::take(&mut self.tm);
         tm[..me].copy_from_slice(&self.y);
         tm[me..].copy_from_slice(&self.lam);
         let mut aty = std::mem::take(&mut self.aty);
         self.at_mul(&tm, &mut aty);
+        self.tm = tm;
+        self.aty = aty;
+        self.residuals_from_products()
+    }
+
+    /// The residuals from the products P z in `pz`, Aᵀ(y, λ) in `aty` and A z in
+    /// `az`, which must be those of the current point: [`StructuredQp::residuals`]
+    /// forms them first; the active-set start reuses them after a change of guess
+    /// at the same point (see [`StructuredQp::flip_signs`]).
+    fn residuals_from_products(&mut self) -> Residuals {
+        self.res_carry = false;
+        let pz = std::mem::take(&mut self.pz);
+        let aty = std::mem::take(&mut self.aty);
         let mut zpz = 0.0;
         let mut qz = 0.0;
         let mut rdz = 0.0;
@@ -2579,7 +2599,6 @@ impl StructuredQp {
             qz += q * z;
             rdz += *rd * z;
         }
-        self.az = az;
         let (by, prel) = self.primal_residuals();
         let res = Residuals {
             pres: prel,
@@ -2591,7 +2610,6 @@ impl StructuredQp {
             aty_norm: inf_norm(&aty),
         };
         self.pz = pz;
-        self.tm = tm;
         self.aty = aty;
         res
     }
@@ -3415,6 +3433,10 @@ impl StructuredQp {
         self.rc.fill(0.0);
         self.sinv.fill(0.0);
         let mut facts = 0u32;
+        // the next guess starts at the point of the last residual evaluation, whose
+        // products P z and Aᵀ(y, λ) `flip_signs` kept current
+        let mut same_point = false;
+        let mut products_ok = false;
         'guess: while facts < AS_FACT_MAX {
             if let Some(dl) = deadline
                 && Instant::now() >= dl
@@ -3448,8 +3470,12 @@ impl StructuredQp {
             let mut settled = None;
             for solves in 0..AS_SOLVES {
                 self.pin_active_set();
+                // the carried residuals leave P z and Aᵀ(y, λ) unevaluated
+                products_ok = !carry;
                 let r = if std::mem::take(&mut carry) {
                     self.residuals_carried()
+                } else if std::mem::take(&mut same_point) {
+                    self.residuals_from_products()
                 } else {
                     self.residuals()
                 };
@@ -3469,6 +3495,7 @@ impl StructuredQp {
                     // A point within 10× the IPM's own tolerance already shows rows
                     // whose sign is wrong: the guess changes, so the step that would
                     // settle a point about to be left is skipped.
+                    same_point = products_ok;
                     continue 'guess;
                 }
                 // r_c = 0 (and 1 ⊘ s unused): rhs_z = −r_d − A_Iᵀ W r_i
@@ -3498,6 +3525,7 @@ impl StructuredQp {
                 return (false, facts);
             };
             if self.flip_signs(last.dscale) {
+                same_point = products_ok;
                 continue;
             }
             // a point of the IPM: s ≥ 0, λ ≥ 0, certified by its own test (the
@@ -3529,7 +3557,11 @@ impl StructuredQp {
 
     /// The active-set start's sign update: an active row with λ < −tol·`dscale`
     /// leaves (λ = 0), an inactive row that A z violates by more than the tolerance
-    /// (row-relative) joins. Returns whether the guess changed.
+    /// (row-relative) joins. Returns whether the guess changed. A leaving row's
+    /// multiplier is taken out of Aᵀ(y, λ) in `aty`, so that the products of the
+    /// last residual evaluation stay those of the point (the joining rows have
+    /// λ = 0 already) and the next guess's first evaluation needs neither P z nor
+    /// Aᵀ(y, λ) anew.
     fn flip_signs(&mut self, dscale: f64) -> bool {
         let (me, tol) = (self.me, self.opt.tol);
         let lam_thr = tol * dscale;
@@ -3537,10 +3569,14 @@ impl StructuredQp {
         for i in 0..self.mi {
             let r = me + i;
             if self.act[i] {
-                if self.lam[i] < -lam_thr {
+                let l = self.lam[i];
+                if l < -lam_thr {
                     self.act[i] = false;
                     self.lam[i] = 0.0;
                     changed = true;
+                    for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
+                        self.aty[self.ar_col[e] as usize] -= self.ar_val[e] * l;
+                    }
                 }
             } else if self.az[r] - self.b[r] > tol * (1.0 + self.b[r].abs()) {
                 self.act[i] = true;
@@ -3976,6 +4012,56 @@ mod tests {
         );
         assert!(solved * 2 >= total, "{solved} of {total}");
         assert!(corrected > 0);
+    }
+
+    /// A change of guess at the same point keeps the residual products current:
+    /// after `flip_signs` drops rows with negative multipliers, the residuals from
+    /// the kept P z and the updated Aᵀ(y, λ) must equal a fresh evaluation (to
+    /// rounding), on seeded random multistage QPs.
+    #[test]
+    fn flip_keeps_the_residual_products_current() {
+        use rand::Rng;
+        let mut dropped = 0usize;
+        for seed in 0..60u64 {
+            let (mut rng, mut qp, mut st) = solved_random_qp(3000, seed);
+            for q in qp.q.iter_mut() {
+                *q += 0.1 * (1.0 + q.abs()) * rng.gen_range(-1.0..1.0);
+            }
+            st.update(&qp).unwrap();
+            st.guess_from_last_point();
+            st.fresh_az();
+            // give some guessed-active rows a negative multiplier, so that they leave
+            for i in 0..st.mi {
+                if st.act[i] && rng.gen_bool(0.5) {
+                    st.lam[i] = -rng.gen_range(0.1..10.0);
+                }
+            }
+            st.pin_active_set();
+            let r0 = st.residuals();
+            let before = st.act.iter().filter(|a| **a).count();
+            st.flip_signs(r0.dscale);
+            dropped += before.saturating_sub(st.act.iter().filter(|a| **a).count());
+            st.pin_active_set();
+            let kept = st.residuals_from_products();
+            let rd_kept = st.rd.clone();
+            let fresh = st.residuals();
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + a.abs().max(b.abs()));
+            for (what, a, b) in [
+                ("pres", kept.pres, fresh.pres),
+                ("dres", kept.dres, fresh.dres),
+                ("dscale", kept.dscale, fresh.dscale),
+                ("pobj", kept.pobj, fresh.pobj),
+                ("dobj", kept.dobj, fresh.dobj),
+                ("by", kept.by, fresh.by),
+                ("aty_norm", kept.aty_norm, fresh.aty_norm),
+            ] {
+                assert!(close(a, b), "seed {seed}: {what} {a} vs {b}");
+            }
+            for (j, (a, b)) in rd_kept.iter().zip(&st.rd).enumerate() {
+                assert!(close(*a, *b), "seed {seed}: r_d[{j}] {a} vs {b}");
+            }
+        }
+        assert!(dropped > 0, "no row left its guess");
     }
 
     #[test]
