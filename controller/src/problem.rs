@@ -176,6 +176,29 @@ pub struct Problem {
     pub target: Vec<f64>,
     scratch_g: Vec<f64>,
     scratch_gr: Vec<[f64; 3]>,
+    /// The diagonals of Q and R when they are diagonal (the scenario's `q = [...]`
+    /// form), for [`quad_w`] in the cost; fixed at construction, like the QP's P.
+    q_diag: Option<Vec<f64>>,
+    r_diag: Option<Vec<f64>>,
+}
+
+/// The diagonal of a square matrix whose off-diagonal entries are all exactly zero.
+fn diagonal_of(m: &nalgebra::DMatrix<f64>) -> Option<Vec<f64>> {
+    let n = m.nrows();
+    if m.ncols() != n {
+        return None;
+    }
+    let off_zero = (0..n).all(|j| (0..n).all(|i| i == j || m[(i, j)] == 0.0));
+    off_zero.then(|| (0..n).map(|i| m[(i, i)]).collect())
+}
+
+/// vᵀ M v as [`quad`], from M's diagonal `diag` when M is diagonal: the same sum,
+/// term for term (v_j (m_jj v_j) in column order), without the zero products.
+fn quad_w(m: &nalgebra::DMatrix<f64>, diag: Option<&[f64]>, v: &[f64]) -> f64 {
+    match diag {
+        Some(dg) if dg.len() == v.len() => dg.iter().zip(v).map(|(&a, &x)| x * (a * x)).sum(),
+        _ => quad(m, v),
+    }
 }
 
 fn mat3(m: &[Vec<f64>], d: usize) -> [[f64; 3]; 3] {
@@ -688,7 +711,11 @@ impl Problem {
             target,
             scratch_g: vec![0.0; 4],
             scratch_gr: vec![[0.0; 3]; 4],
+            q_diag: None,
+            r_diag: None,
         };
+        pb.q_diag = diagonal_of(&pb.design.q);
+        pb.r_diag = diagonal_of(&pb.design.r);
         let t = c.target.clone();
         pb.set_target(&t);
         pb
@@ -890,7 +917,8 @@ impl Problem {
                 }
                 deviation(xk, xa, &mut dx[..nx]);
                 deviation(uk, ua, &mut du[..nu]);
-                out.stage += quad(&d.q, &dx[..nx]) + quad(&d.r, &du[..nu]);
+                out.stage += quad_w(&d.q, self.q_diag.as_deref(), &dx[..nx])
+                    + quad_w(&d.r, self.r_diag.as_deref(), &du[..nu]);
                 if d.rows_h.nrows() > 0 {
                     let mut mv: f64 = 0.0;
                     for j in 0..d.rows_h.nrows() {
@@ -1154,7 +1182,7 @@ impl Problem {
 
 #[cfg(test)]
 mod tests {
-    use super::quad;
+    use super::{diagonal_of, quad, quad_w};
 
     /// The slice-wise vᵀ M v equals nalgebra's product, for non-symmetric M of
     /// sizes 0 to 12; a size mismatch gives NaN.
@@ -1172,5 +1200,32 @@ mod tests {
             );
         }
         assert!(quad(&nalgebra::DMatrix::zeros(3, 3), &[1.0, 2.0]).is_nan());
+    }
+
+    /// The diagonal shortcut of the cost's vᵀ Q v gives the dense sum's value bit
+    /// for bit (seeded random diagonals and vectors, sizes 0 to 12), and a matrix
+    /// with one off-diagonal entry has no diagonal form.
+    #[test]
+    fn diagonal_quad_equals_dense_bitwise() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for n in 0..=12usize {
+            for _ in 0..20 {
+                let dg: Vec<f64> = (0..n).map(|_| rng.gen_range(0.0..1e4)).collect();
+                let m = nalgebra::DMatrix::from_fn(n, n, |i, j| if i == j { dg[i] } else { 0.0 });
+                let v: Vec<f64> = (0..n).map(|_| rng.gen_range(-50.0..50.0)).collect();
+                let diag = diagonal_of(&m).expect("diagonal");
+                assert_eq!(diag, dg);
+                let (a, b) = (quad_w(&m, Some(&diag), &v), quad(&m, &v));
+                assert!(
+                    a.to_bits() == b.to_bits() || (a == 0.0 && b == 0.0),
+                    "n = {n}: {a} vs {b}"
+                );
+            }
+        }
+        let mut m = nalgebra::DMatrix::<f64>::identity(4, 4);
+        m[(1, 2)] = 1e-300;
+        assert!(diagonal_of(&m).is_none());
+        assert!(quad_w(&m, None, &[1.0; 4]).to_bits() == quad(&m, &[1.0; 4]).to_bits());
     }
 }
