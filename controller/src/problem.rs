@@ -693,6 +693,7 @@ impl Problem {
             n_eq,
             obj_offset: 0.0,
         };
+        let (q_diag, r_diag) = (diagonal_of(&design.q), diagonal_of(&design.r));
         let mut pb = Problem {
             design,
             qp,
@@ -711,11 +712,9 @@ impl Problem {
             target,
             scratch_g: vec![0.0; 4],
             scratch_gr: vec![[0.0; 3]; 4],
-            q_diag: None,
-            r_diag: None,
+            q_diag,
+            r_diag,
         };
-        pb.q_diag = diagonal_of(&pb.design.q);
-        pb.r_diag = diagonal_of(&pb.design.r);
         let t = c.target.clone();
         pb.set_target(&t);
         pb

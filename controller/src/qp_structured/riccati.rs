@@ -496,10 +496,10 @@ impl Plan {
             let nr = b.nr;
             let (tk, tnext) = self.t.split_at_mut(b.toff + nt * nt);
             let tk = &mut tk[b.toff..];
-            // Only the lower triangle (column c from row c on) is ever read: a large
-            // block clears just that (obstacle window of the UAV flight: −2.4 %
-            // instructions), a small one in one pass (per-column passes cost the
-            // ball-on-plate's 10- to 20-wide blocks more than they save).
+            // Only the lower triangle (column c from row c on) is ever read: a block
+            // TRI_FILL_MIN or more wide clears just that (obstacle window of the UAV
+            // flight −3.1 % instructions, ball-on-plate t1 −0.9 %), a narrower one in
+            // one pass (a threshold of 10 cost the ball-on-plate +0.9 % against 16).
             if nt >= TRI_FILL_MIN {
                 for c in 0..nt {
                     tk[c * nt + c..(c + 1) * nt].fill(0.0);
