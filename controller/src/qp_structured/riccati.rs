@@ -54,16 +54,23 @@
 //! the recursion) or the solution (checked after every solve). The one exception
 //! is an entry that only ever multiplies an exact zero, and that changes nothing.
 //!
-//! Per UAV stage the factorisation costs about 2 k multiply–adds instead of
-//! about 8 k for the dense 29-wide block, and the solve touches 20-wide instead
-//! of 29-wide blocks.
-//!
+//! # Dense products
 //! The kernels on these blocks are short (4 to 20 entries), so their cost is
-//! loads, stores and loop control more than multiply–adds. P F' and F'ᵀ(P F')
-//! therefore run over the columns of F' and combine up to four of its nonzeros
-//! in one pass over the destination column (the parent's `comb_terms`); before, they made one
-//! axpy per nonzero. P w and Cᵀv in the solve do the same. Measured with callgrind
-//! on the first 100 replayed UAV steps: −4.0 % instructions per step.
+//! loads, stores and loop control more than multiply–adds. The factorisation
+//! therefore forms its three block products densely with faer's small-matrix
+//! kernels (SIMD chosen at run time, no workspace: [`small_matmul`]):
+//!
+//! ```text
+//! Z = [F'ᵀ P; −C]             (nt × nx)
+//! T_k[:, R] = Z F' + H_k       (the pair's update, on R and the globals' rows)
+//! T_k[X, X] −= W Lᵀ            (the inputs' Schur update, W = L D)
+//! ```
+//!
+//! F' = E⁻¹[A B] is about 30 % dense for the UAV, so the dense products do 3×
+//! the multiply–adds of the sparse ones they replaced, in a quarter of the
+//! instructions: the obstacle window of the replayed UAV flight went from
+//! 1362 to 1205 M instructions (−11.5 %) and its p99 step from 1.61–1.63 to
+//! 1.47 ms. The solve keeps the sparse F' (its products are vectors).
 //!
 //! # When it applies
 //! [`Plan::detect`] checks the pattern: every row of every E_k has exactly one
@@ -77,6 +84,9 @@
 //! the unregularised matrix in both paths.
 
 use super::{BlockLdl, DYN_DELTA, DYN_EPS};
+use faer::linalg::matmul::matmul;
+use faer::reborrow::ReborrowMut;
+use faer::{Accum, MatMut, MatRef, Par};
 
 /// Largest ratio of a state's diagonal before and after the Schur update of its
 /// block's inputs and slacks that the Riccati factorisation accepts (ten digits
@@ -149,10 +159,8 @@ struct Blk {
     foff: usize,
     /// Row starts of F (the nonzeros are sorted by pair i).
     fptr: Vec<usize>,
-    /// The F nonzeros by column of R (indices into `fent`, pair order kept within
-    /// a column) and the column starts.
-    fcsc: Vec<u32>,
-    fcp: Vec<usize>,
+    /// Offset of this block's dense F' (column-major nx × nr) in [`Plan::fd`].
+    fdoff: usize,
     /// Offset of the pairs' 1 / e in [`Plan::ei`].
     eioff: usize,
     /// Offsets of the pair's P (full, row-major nx × nx) and C (row-major na × nx)
@@ -171,15 +179,20 @@ pub(super) struct Plan {
     blocks: Vec<Blk>,
     t: Vec<f64>,
     fv: Vec<f64>,
+    /// F' of every block as a dense column-major nx × nr matrix (zeros off its
+    /// pattern), for the dense products of the pair elimination.
+    fd: Vec<f64>,
+    /// F'ᵀ of every block, dense column-major nr × nx (same offsets as `fd`):
+    /// faer's small kernels read their left factor column-major without a copy.
+    fdt: Vec<f64>,
     /// Each pair's P (the Schur complement on x_{k+1}, full) and C (its coupling
     /// to the globals), copied out of T_{k+1} for contiguous access.
     pf: Vec<f64>,
     cf: Vec<f64>,
     /// 1 / e of every pair (offset `pfoff`-like: `eoff` of the block).
     ei: Vec<f64>,
-    /// Scratch: Q = [P F' | −C] (row-major nx × nt), one column of P F', two nx
-    /// vectors, one nt vector.
-    qc: Vec<f64>,
+    /// Scratch: Z = [F'ᵀ P; −C] (column-major nt × nx), two nx vectors, one nt
+    /// vector.
     q: Vec<f64>,
     wa: Vec<f64>,
     wb: Vec<f64>,
@@ -187,6 +200,8 @@ pub(super) struct Plan {
     dx: Vec<f64>,
     /// 1 / d of the block's U pivots (contiguous, for the trailing update).
     du: Vec<f64>,
+    /// The block's unscaled U columns on the trailing rows (column-major).
+    wsc: Vec<f64>,
     /// Per closed-form slack: 1 / S (its pivot); per slack row: g_i = W_i α_i β_i.
     sinv: Vec<f64>,
     sg: Vec<f64>,
@@ -276,6 +291,7 @@ impl Plan {
         let mut blocks = Vec::with_capacity(nb);
         let (mut toff, mut foff, mut pfoff, mut cfoff) = (0usize, 0usize, 0usize, 0usize);
         let mut eioff = 0usize;
+        let mut fdoff = 0usize;
         let (mut sgoff, mut nsl) = (0usize, 0usize);
         let max_rows = slacks.iter().map(|s| s.rows.len()).max().unwrap_or(0);
         let (mut nx_max, mut nr_max, mut nt_max) = (0usize, 0usize, 0usize);
@@ -388,15 +404,6 @@ impl Plan {
             for i in 0..nxp {
                 fptr[i + 1] += fptr[i];
             }
-            let mut fcsc: Vec<u32> = (0..nfe as u32).collect();
-            fcsc.sort_by_key(|&e| fent[e as usize].1); // stable: pair order kept
-            let mut fcp = vec![0usize; nr + 1];
-            for &(_, j, _) in &fent {
-                fcp[j as usize + 1] += 1;
-            }
-            for j in 0..nr {
-                fcp[j + 1] += fcp[j];
-            }
             nx_max = nx_max.max(lamcol[k].len()).max(nr - nu);
             nr_max = nr_max.max(nr);
             nt_max = nt_max.max(nt);
@@ -411,9 +418,8 @@ impl Plan {
                 fent,
                 foff,
                 fptr,
-                fcsc,
-                fcp,
                 eioff,
+                fdoff,
                 sl,
                 pfoff,
                 cfoff,
@@ -423,6 +429,7 @@ impl Plan {
             foff += nfe;
             pfoff += nxp * nxp;
             eioff += nxp;
+            fdoff += nxp * nr;
             cfoff += nxp * na;
         }
         // pair sizes must match the next block's X
@@ -435,16 +442,18 @@ impl Plan {
             blocks,
             t: vec![0.0; toff],
             fv: vec![0.0; foff],
+            fd: vec![0.0; fdoff],
+            fdt: vec![0.0; fdoff],
             pf: vec![0.0; pfoff],
             ei: vec![0.0; eioff],
             cf: vec![0.0; cfoff],
-            qc: vec![0.0; nx_max],
             q: vec![0.0; nx_max * nt_max],
             wa: vec![0.0; nx_max],
             wb: vec![0.0; nx_max],
             fl: vec![0.0; nt_max],
             dx: vec![0.0; nr_max],
             du: vec![0.0; nr_max],
+            wsc: vec![0.0; nt_max * nr_max],
             sinv: vec![0.0; nsl],
             dx2: vec![0.0; max_rows + 1],
             sgrp: vec![(0, 0.0); max_rows],
@@ -474,8 +483,13 @@ impl Plan {
                 *e = 1.0 / base[l];
             }
             let fv = &mut self.fv[b.foff..b.foff + b.fent.len()];
-            for (f, &(i, _, l)) in fv.iter_mut().zip(&b.fent) {
+            let nx = b.lam.len();
+            let fd = &mut self.fd[b.fdoff..b.fdoff + nx * b.nr];
+            let fdt = &mut self.fdt[b.fdoff..b.fdoff + nx * b.nr];
+            for (f, &(i, j, l)) in fv.iter_mut().zip(&b.fent) {
                 *f = base[l as usize] * ei[i as usize];
+                fd[j as usize * nx + i as usize] = *f;
+                fdt[i as usize * b.nr + j as usize] = *f;
             }
         }
     }
@@ -496,22 +510,10 @@ impl Plan {
             let nr = b.nr;
             let (tk, tnext) = self.t.split_at_mut(b.toff + nt * nt);
             let tk = &mut tk[b.toff..];
-            // Only the lower triangle (column c from row c on) is ever read: a block
-            // TRI_FILL_MIN or more wide clears just that (obstacle window of the UAV
-            // flight −3.1 % instructions, ball-on-plate t1 −0.9 %), a narrower one in
-            // one pass (a threshold of 10 cost the ball-on-plate +0.9 % against 16).
-            if nt >= TRI_FILL_MIN {
-                for c in 0..nt {
-                    tk[c * nt + c..(c + 1) * nt].fill(0.0);
-                }
-            } else {
-                tk.fill(0.0);
-            }
-            for &(ti, l) in &b.gath {
-                tk[ti as usize] = ldl.m[l as usize];
-            }
             if let Some(b1) = tail.first() {
-                // the pair (x_{k+1}, λ_k): T_k += F'ᵀ P F' on R, −C F' on the globals
+                // the pair (x_{k+1}, λ_k): T_k = F'ᵀ P F' on R, −C F' on the globals,
+                // as the dense product Z F' with Z = [F'ᵀ P; −C] (nt × nx), then the
+                // block's own entries added
                 let nx = b.lam.len();
                 let t1 = &tnext[b1.toff - b.toff - nt * nt..][..b1.nt * b1.nt];
                 let (nu1, nt1, nr1) = (b1.nu, b1.nt, b1.nr);
@@ -526,45 +528,45 @@ impl Plan {
                     }
                 }
                 let cs = &mut self.cf[b.cfoff..b.cfoff + nx * na];
+                // Z column-major nt × nx: its rows nr.. are −C
+                let q = &mut self.q[..nx * nt];
                 for i in 0..nx {
                     let col = &t1[(nu1 + i) * nt1 + nr1..(nu1 + i) * nt1 + nr1 + na];
                     for (a, &c) in col.iter().enumerate() {
                         cs[a * nx + i] = c;
+                        q[i * nt + nr + a] = -c;
                     }
                 }
-                let fv = &self.fv[b.foff..b.foff + b.fent.len()];
-                // Q = [P F' | −C], row-major nx × nt: column j of P F' accumulated from
-                // F' column j's nonzeros (in pair order), then −C, so that each F'
-                // nonzero below updates its column of T_k, R rows and globals, in one pass
-                let q = &mut self.q[..nx * nt];
-                let acc = &mut self.qc[..nx];
-                for j in 0..nr {
-                    // column j of P F' = Σ_i F'[i, j] P[i, :] (P symmetric), four rows of P
-                    // per pass over the accumulator (the first pass sets it)
-                    let col = &b.fcsc[b.fcp[j]..b.fcp[j + 1]];
-                    let terms = col
-                        .iter()
-                        .map(|&e| (fv[e as usize], b.fent[e as usize].0 as usize * nx));
-                    super::comb_terms::<true>(acc, ps, terms);
-                    for (i, &v) in acc.iter().enumerate() {
-                        q[i * nt + j] = v;
-                    }
+                let fd =
+                    MatRef::from_column_major_slice(&self.fd[b.fdoff..b.fdoff + nx * nr], nx, nr);
+                let fdt =
+                    MatRef::from_column_major_slice(&self.fdt[b.fdoff..b.fdoff + nx * nr], nr, nx);
+                let pm = MatRef::from_column_major_slice(&*ps, nx, nx);
+                {
+                    let zm = MatMut::from_column_major_slice_mut(&mut *q, nt, nx);
+                    small_matmul(zm.subrows_mut(0, nr), Accum::Replace, fdt, pm, 1.0);
                 }
-                for i in 0..nx {
-                    let ci = &t1[(nu1 + i) * nt1 + nr1..(nu1 + i) * nt1 + nr1 + na];
-                    for (d, &c) in q[i * nt + nr..(i + 1) * nt].iter_mut().zip(ci) {
-                        *d = -c;
-                    }
+                let zm = MatRef::from_column_major_slice(&*q, nt, nx);
+                let tm = MatMut::from_column_major_slice_mut(&mut *tk, nt, nt);
+                small_matmul(tm.subcols_mut(0, nr), Accum::Replace, zm, fd, 1.0);
+                for c in nr..nt {
+                    tk[c * nt + c..(c + 1) * nt].fill(0.0);
                 }
-                // H̃[j, l] += Σ_i F'[i, l] Q[i, j] for j ≥ l, and −C F' on the globals:
-                // column l of T_k from the rows of Q that F' column l holds, four per pass
-                for l in 0..nr {
-                    let dst = &mut tk[l * nt + l..(l + 1) * nt];
-                    let col = &b.fcsc[b.fcp[l]..b.fcp[l + 1]];
-                    let terms = col
-                        .iter()
-                        .map(|&e| (fv[e as usize], b.fent[e as usize].0 as usize * nt + l));
-                    super::comb_terms::<false>(dst, q, terms);
+                for &(ti, l) in &b.gath {
+                    tk[ti as usize] += ldl.m[l as usize];
+                }
+            } else {
+                // Only the lower triangle (column c from row c on) is ever read: a block
+                // TRI_FILL_MIN or more wide clears just that, a narrower one in one pass.
+                if nt >= TRI_FILL_MIN {
+                    for c in 0..nt {
+                        tk[c * nt + c..(c + 1) * nt].fill(0.0);
+                    }
+                } else {
+                    tk.fill(0.0);
+                }
+                for &(ti, l) in &b.gath {
+                    tk[ti as usize] = ldl.m[l as usize];
                 }
             }
             // closed-form slacks: with w'_i = W_i β_i², v_i = α_i / β_i and the pivot
@@ -694,18 +696,24 @@ impl Plan {
                     }
                 }
             }
-            let (left, right) = tk.split_at_mut(nu * nt);
-            for c in nu..nt {
-                let dst = &mut right[(c - nu) * nt + c..(c - nu + 1) * nt];
-                let du = &self.du[..nu];
-                let terms = (0..nu).map(|j| (-(left[j * nt + c] * du[j]), j * nt + c));
-                super::comb_terms::<false>(dst, left, terms);
-            }
+            // the trailing part (X_k, globals) −= W D⁻¹ Wᵀ = W Lᵀ, one dense product
+            // on the whole square (the upper triangle is never read)
+            let ntr = nt - nu;
+            let wsc = &mut self.wsc[..ntr * nu];
             for j in 0..nu {
+                wsc[j * ntr..(j + 1) * ntr].copy_from_slice(&tk[j * nt + nu..(j + 1) * nt]);
                 let inv = self.du[j];
-                for v in &mut left[j * nt + j + 1..(j + 1) * nt] {
+                for v in &mut tk[j * nt + j + 1..(j + 1) * nt] {
                     *v *= inv;
                 }
+            }
+            if nu > 0 && ntr > 0 {
+                let (left, right) = tk.split_at_mut(nu * nt);
+                let lm = MatRef::from_column_major_slice_with_stride(&left[nu..], ntr, nu, nt);
+                let wm = MatRef::from_column_major_slice(&*wsc, ntr, nu);
+                let dst =
+                    MatMut::from_column_major_slice_with_stride_mut(&mut right[nu..], ntr, ntr, nt);
+                small_matmul(dst, Accum::Add, wm, lm.transpose(), -1.0);
             }
             // P_k must stay positive, and must not come out of a cancellation that
             // lost more than log10(RIC_CANCEL) digits (a slack with a huge barrier
@@ -866,6 +874,63 @@ impl Plan {
                 }
             }
         }
+    }
+}
+
+/// Largest product m·n·k that faer multiplies with its small-matrix kernels
+/// (runtime-dispatched SIMD, no workspace); larger ones go to a blocked path
+/// that allocates.
+const MM_SMALL: usize = 16 * 16 * 16;
+
+/// dst ← accum(dst) + α · lhs · rhs by faer, split in halves along its largest
+/// dimension until every product is at most [`MM_SMALL`], so that each takes
+/// faer's small-matrix kernels and nothing is allocated whatever the block sizes
+/// (the UAV's stage products, up to 20 × 16 × 12, take one call).
+fn small_matmul(
+    mut dst: MatMut<'_, f64>,
+    accum: Accum,
+    lhs: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+    alpha: f64,
+) {
+    let (m, n, k) = (dst.nrows(), dst.ncols(), lhs.ncols());
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if accum == Accum::Replace {
+            dst.fill(0.0);
+        }
+        return;
+    }
+    if m * n * k <= MM_SMALL {
+        matmul(dst, accum, lhs, rhs, alpha, Par::Seq);
+    } else if k >= m && k >= n {
+        let h = k / 2;
+        small_matmul(
+            dst.rb_mut(),
+            accum,
+            lhs.subcols(0, h),
+            rhs.subrows(0, h),
+            alpha,
+        );
+        small_matmul(
+            dst,
+            Accum::Add,
+            lhs.subcols(h, k - h),
+            rhs.subrows(h, k - h),
+            alpha,
+        );
+    } else if m >= n {
+        let h = m / 2;
+        let (top, bot) = dst.split_at_row_mut(h);
+        small_matmul(top, accum, lhs.subrows(0, h), rhs, alpha);
+        small_matmul(bot, accum, lhs.subrows(h, m - h), rhs, alpha);
+    } else {
+        let h = n / 2;
+        let (left, right) = dst.split_at_col_mut(h);
+        small_matmul(left, accum, lhs, rhs.subcols(0, h), alpha);
+        small_matmul(right, accum, lhs, rhs.subcols(h, n - h), alpha);
     }
 }
 
