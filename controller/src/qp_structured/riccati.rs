@@ -70,7 +70,10 @@
 //! the multiply–adds of the sparse ones they replaced, in a quarter of the
 //! instructions: the obstacle window of the replayed UAV flight went from
 //! 1362 to 1205 M instructions (−11.5 %) and its p99 step from 1.61–1.63 to
-//! 1.47 ms. The solve keeps the sparse F' (its products are vectors).
+//! 1.47 ms. The solve's products are vectors, for which faer's kernels cost
+//! more than they save (whole-flight p99 1.47 → 1.69 ms): there [`sub_matvec`]
+//! runs over the columns of the same dense F', F'ᵀ and [P | Cᵀ], four per pass
+//! (1205 → 1194 M, p99 1.47–1.51 → 1.44–1.45 ms).
 //!
 //! # When it applies
 //! [`Plan::detect`] checks the pattern: every row of every E_k has exactly one
@@ -155,18 +158,13 @@ struct Blk {
     eloc: Vec<usize>,
     /// Nonzeros of F = KKT\[λ_i, R_j\]: (i, j, location).
     fent: Vec<(u32, u32, u32)>,
-    /// Offset of this block's F' = E⁻¹F values in [`Plan::fv`].
-    foff: usize,
-    /// Row starts of F (the nonzeros are sorted by pair i).
-    fptr: Vec<usize>,
     /// Offset of this block's dense F' (column-major nx × nr) in [`Plan::fd`].
     fdoff: usize,
     /// Offset of the pairs' 1 / e in [`Plan::ei`].
     eioff: usize,
-    /// Offsets of the pair's P (full, row-major nx × nx) and C (row-major na × nx)
-    /// in [`Plan::pf`] and [`Plan::cf`].
+    /// Offset of the pair's [P | Cᵀ] (column-major nx × (nx + na): P full, then
+    /// the rows of C) in [`Plan::pf`].
     pfoff: usize,
-    cfoff: usize,
     /// Gather of T_k from the KKT storage: (T index, location).
     gath: Vec<(u32, u32)>,
     /// The block's closed-form slacks.
@@ -178,17 +176,15 @@ struct Blk {
 pub(super) struct Plan {
     blocks: Vec<Blk>,
     t: Vec<f64>,
-    fv: Vec<f64>,
     /// F' of every block as a dense column-major nx × nr matrix (zeros off its
     /// pattern), for the dense products of the pair elimination.
     fd: Vec<f64>,
     /// F'ᵀ of every block, dense column-major nr × nx (same offsets as `fd`):
     /// faer's small kernels read their left factor column-major without a copy.
     fdt: Vec<f64>,
-    /// Each pair's P (the Schur complement on x_{k+1}, full) and C (its coupling
-    /// to the globals), copied out of T_{k+1} for contiguous access.
+    /// Each pair's [P | Cᵀ]: P the Schur complement on x_{k+1} (full), C its
+    /// coupling to the globals, copied out of T_{k+1} for contiguous access.
     pf: Vec<f64>,
-    cf: Vec<f64>,
     /// 1 / e of every pair (offset `pfoff`-like: `eoff` of the block).
     ei: Vec<f64>,
     /// Scratch: Z = [F'ᵀ P; −C] (column-major nt × nx), two nx vectors, one nt
@@ -215,30 +211,24 @@ struct PairView<'a> {
     /// Number of pairs, inputs of block k+1.
     nx: usize,
     nu1: usize,
-    /// P (nx × nx), C (na × nx), 1 / e, F' (nonzeros of block k).
-    ps: &'a [f64],
-    cs: &'a [f64],
+    /// 1 / e of the pairs.
     ei: &'a [f64],
-    fv: &'a [f64],
+    /// Offsets of [P | Cᵀ] in [`Plan::pf`] and of F', F'ᵀ in [`Plan::fd`], [`Plan::fdt`].
+    pcoff: usize,
+    fdoff: usize,
 }
 
 impl<'a> PairView<'a> {
     #[inline]
-    fn new(
-        blocks: &[Blk],
-        k: usize,
-        (pf, cf, ei, fv): (&'a [f64], &'a [f64], &'a [f64], &'a [f64]),
-    ) -> PairView<'a> {
+    fn new(blocks: &[Blk], k: usize, ei: &'a [f64]) -> PairView<'a> {
         let (b, b1) = (&blocks[k], &blocks[k + 1]);
         let nx = b.lam.len();
-        let na = b1.nt - b1.nr;
         PairView {
             nx,
             nu1: b1.nu,
-            ps: &pf[b.pfoff..b.pfoff + nx * nx],
-            cs: &cf[b.cfoff..b.cfoff + nx * na],
             ei: &ei[b.eioff..b.eioff + nx],
-            fv: &fv[b.foff..b.foff + b.fent.len()],
+            pcoff: b.pfoff,
+            fdoff: b.fdoff,
         }
     }
 }
@@ -289,7 +279,7 @@ impl Plan {
             }
         }
         let mut blocks = Vec::with_capacity(nb);
-        let (mut toff, mut foff, mut pfoff, mut cfoff) = (0usize, 0usize, 0usize, 0usize);
+        let (mut toff, mut pfoff) = (0usize, 0usize);
         let mut eioff = 0usize;
         let mut fdoff = 0usize;
         let (mut sgoff, mut nsl) = (0usize, 0usize);
@@ -370,7 +360,6 @@ impl Plan {
                     }
                 }
             }
-            let nfe = fent.len();
             let mut sl = Vec::new();
             for st in &my_slacks {
                 let mut rows: Vec<(u32, u32, u32, u32)> = Vec::new();
@@ -397,13 +386,6 @@ impl Plan {
                 nsl += 1;
             }
             let nxp = lamcol[k].len();
-            let mut fptr = vec![0usize; nxp + 1];
-            for &(i, _, _) in &fent {
-                fptr[i as usize + 1] += 1;
-            }
-            for i in 0..nxp {
-                fptr[i + 1] += fptr[i];
-            }
             nx_max = nx_max.max(lamcol[k].len()).max(nr - nu);
             nr_max = nr_max.max(nr);
             nt_max = nt_max.max(nt);
@@ -416,21 +398,16 @@ impl Plan {
                 lam: lamcol[k].iter().map(|&c| b0 + c).collect(),
                 eloc,
                 fent,
-                foff,
-                fptr,
                 eioff,
                 fdoff,
                 sl,
                 pfoff,
-                cfoff,
                 gath,
             });
             toff += nt * nt;
-            foff += nfe;
-            pfoff += nxp * nxp;
+            pfoff += nxp * (nxp + na);
             eioff += nxp;
             fdoff += nxp * nr;
-            cfoff += nxp * na;
         }
         // pair sizes must match the next block's X
         for k in 0..nb - 1 {
@@ -441,15 +418,13 @@ impl Plan {
         Some(Plan {
             blocks,
             t: vec![0.0; toff],
-            fv: vec![0.0; foff],
             fd: vec![0.0; fdoff],
             fdt: vec![0.0; fdoff],
             pf: vec![0.0; pfoff],
             ei: vec![0.0; eioff],
-            cf: vec![0.0; cfoff],
             q: vec![0.0; nx_max * nt_max],
-            wa: vec![0.0; nx_max],
-            wb: vec![0.0; nx_max],
+            wa: vec![0.0; nx_max + na],
+            wb: vec![0.0; nx_max + na],
             fl: vec![0.0; nt_max],
             dx: vec![0.0; nr_max],
             du: vec![0.0; nr_max],
@@ -482,14 +457,13 @@ impl Plan {
             for (e, &l) in ei.iter_mut().zip(&b.eloc) {
                 *e = 1.0 / base[l];
             }
-            let fv = &mut self.fv[b.foff..b.foff + b.fent.len()];
             let nx = b.lam.len();
             let fd = &mut self.fd[b.fdoff..b.fdoff + nx * b.nr];
             let fdt = &mut self.fdt[b.fdoff..b.fdoff + nx * b.nr];
-            for (f, &(i, j, l)) in fv.iter_mut().zip(&b.fent) {
-                *f = base[l as usize] * ei[i as usize];
-                fd[j as usize * nx + i as usize] = *f;
-                fdt[i as usize * b.nr + j as usize] = *f;
+            for &(i, j, l) in &b.fent {
+                let f = base[l as usize] * ei[i as usize];
+                fd[j as usize * nx + i as usize] = f;
+                fdt[i as usize * b.nr + j as usize] = f;
             }
         }
     }
@@ -517,7 +491,7 @@ impl Plan {
                 let nx = b.lam.len();
                 let t1 = &tnext[b1.toff - b.toff - nt * nt..][..b1.nt * b1.nt];
                 let (nu1, nt1, nr1) = (b1.nu, b1.nt, b1.nr);
-                let ps = &mut self.pf[b.pfoff..b.pfoff + nx * nx];
+                let (ps, cs) = self.pf[b.pfoff..b.pfoff + nx * (nx + na)].split_at_mut(nx * nx);
                 // column i2 of the stored lower triangle is row i2 of P from the
                 // diagonal on (contiguous), and column i2 of P below it
                 for i2 in 0..nx {
@@ -527,7 +501,6 @@ impl Plan {
                         ps[(i2 + t) * nx + i2] = v;
                     }
                 }
-                let cs = &mut self.cf[b.cfoff..b.cfoff + nx * na];
                 // Z column-major nt × nx: its rows nr.. are −C
                 let q = &mut self.q[..nx * nt];
                 for i in 0..nx {
@@ -752,27 +725,27 @@ impl Plan {
             }
             if k + 1 < nb {
                 let b1 = &self.blocks[k + 1];
-                let pv = PairView::new(&self.blocks, k, (&self.pf, &self.cf, &self.ei, &self.fv));
-                let (nx, nu1, ps, cs, ei, fv) = (pv.nx, pv.nu1, pv.ps, pv.cs, pv.ei, pv.fv);
-                // w_a = E⁻¹ f_λ; wb = f_x − P w_a
+                let pv = PairView::new(&self.blocks, k, &self.ei);
+                let (nx, nu1, ei) = (pv.nx, pv.nu1, pv.ei);
+                let na = nt - nr;
+                // w_a = E⁻¹ f_λ; [w_b; w_g] = [f_x; 0] − [P; C] w_a; f_R −= F'ᵀ w_b, f_G += w_g
                 for i in 0..nx {
                     self.wa[i] = r[b.lam[i]] * ei[i];
                 }
                 let wa = &self.wa[..nx];
-                let wbv = &mut self.wb[..nx];
-                for (w, &ki) in wbv.iter_mut().zip(&b1.kidx[nu1..nu1 + nx]) {
+                let u = &mut self.wb[..nx + na];
+                for (w, &ki) in u.iter_mut().zip(&b1.kidx[nu1..nu1 + nx]) {
                     *w = r[ki];
                 }
-                sub_sym_mul(wbv, ps, wa);
-                for i in 0..nx {
-                    let wb = self.wb[i];
-                    let (lo, hi) = (b.fptr[i], b.fptr[i + 1]);
-                    for (&f, &(_, j, _)) in fv[lo..hi].iter().zip(&b.fent[lo..hi]) {
-                        fl[j as usize] -= f * wb;
-                    }
+                let (ub, ug) = u.split_at_mut(nx);
+                sub_matvec(ub, &self.pf[pv.pcoff..], wa);
+                for (a, g) in ug.iter_mut().enumerate() {
+                    *g = -super::dot2(&self.pf[pv.pcoff + (nx + a) * nx..][..nx], wa);
                 }
-                for (a, g) in fl[nr..].iter_mut().enumerate() {
-                    *g -= super::dot2(&cs[a * nx..(a + 1) * nx], wa);
+                let (fr, fg) = fl.split_at_mut(nr);
+                sub_matvec(fr, &self.fdt[pv.fdoff..], &u[..nx]);
+                for (g, &w) in fg.iter_mut().zip(&u[nx..]) {
+                    *g += w;
                 }
             }
             for sl in &b.sl {
@@ -841,30 +814,22 @@ impl Plan {
             }
             if k + 1 < nb {
                 let b1 = &self.blocks[k + 1];
-                let pv = PairView::new(&self.blocks, k, (&self.pf, &self.cf, &self.ei, &self.fv));
-                let (nx, nu1, ps, cs, ei, fv) = (pv.nx, pv.nu1, pv.ps, pv.cs, pv.ei, pv.fv);
-                // v_x = E⁻¹ (f_λ − F v_R) = f_λ / e − F' v_R
+                let pv = PairView::new(&self.blocks, k, &self.ei);
+                let (nx, nu1, ei) = (pv.nx, pv.nu1, pv.ei);
+                let na = nt - nr;
+                // v_x = E⁻¹ (f_λ − F v_R) = f_λ / e − F' v_R, then t = [v_x; v_G]
+                let t = &mut self.wa[..nx + na];
                 for i in 0..nx {
-                    let (lo, hi) = (b.fptr[i], b.fptr[i + 1]);
-                    let mut acc = r[b.lam[i]] * ei[i];
-                    for (&f, &(_, j, _)) in fv[lo..hi].iter().zip(&b.fent[lo..hi]) {
-                        acc -= f * fl[j as usize];
-                    }
-                    self.wa[i] = acc;
+                    t[i] = r[b.lam[i]] * ei[i];
                 }
-                // v_λ = E⁻¹ (f_x − Cᵀ v_G − P v_x)
-                for i in 0..nx {
-                    self.wb[i] = r[b1.kidx[nu1 + i]];
-                }
-                let terms = fl[nr..]
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, vg)| **vg != 0.0)
-                    .map(|(a, &vg)| (-vg, a * nx));
-                super::comb_terms::<false>(&mut self.wb[..nx], cs, terms);
-                let wa = &self.wa[..nx];
+                t[nx..].copy_from_slice(&fl[nr..]);
+                sub_matvec(&mut t[..nx], &self.fd[pv.fdoff..], &fl[..nr]);
+                // v_λ = E⁻¹ (f_x − [P | Cᵀ] t)
                 let wbv = &mut self.wb[..nx];
-                sub_sym_mul(wbv, ps, wa);
+                for (w, &ki) in wbv.iter_mut().zip(&b1.kidx[nu1..nu1 + nx]) {
+                    *w = r[ki];
+                }
+                sub_matvec(wbv, &self.pf[pv.pcoff..], t);
                 for (x, &e) in wbv.iter_mut().zip(ei) {
                     *x *= e;
                 }
@@ -934,14 +899,14 @@ fn small_matmul(
     }
 }
 
-/// out −= P w for the symmetric nx × nx P (row-major, so its rows are its
-/// columns), by columns, four per pass over `out`: no horizontal sums.
-fn sub_sym_mul(out: &mut [f64], p: &[f64], w: &[f64]) {
-    let nx = w.len();
+/// out −= A w for the column-major out.len() × w.len() matrix A stored from the
+/// start of `a`, by columns, four per pass over `out` (no horizontal sums).
+fn sub_matvec(out: &mut [f64], a: &[f64], w: &[f64]) {
+    let n = out.len();
     let terms = w
         .iter()
         .enumerate()
         .filter(|(_, wc)| **wc != 0.0)
-        .map(|(c, &wc)| (-wc, c * nx));
-    super::comb_terms::<false>(out, p, terms);
+        .map(|(c, &wc)| (-wc, c * n));
+    super::comb_terms::<false>(out, a, terms);
 }
