@@ -90,6 +90,19 @@
 //!    the leaving rows' multipliers (set to 0) are taken out of Aᵀ(y, λ)
 //!    (`flip_signs`). Obstacle window 1397 → 1369 M (−2.0 %), ball-on-plate t1
 //!    151.0 → 149.9 M.
+//!
+//!    **Partial refactorisation.** The new guess changes the weights of its
+//!    changed rows only, and the Riccati recursion runs backward in time: blocks
+//!    after the last stage a changed row touches (through a leaf's neighbours
+//!    for an obstacle slack) have the same entries as in the last factorisation,
+//!    so only blocks 0..=k are factorised anew; the later ones keep theirs, and
+//!    their globals' parts join the global block in the order of a full
+//!    factorisation, so the result is the same to the bit (test
+//!    `partial_refactorisation_equals_full`). The assembly, the leaves and the
+//!    global block are still done in full. On the replayed UAV flight a change
+//!    of guess refactorises 64 % of the blocks on average; obstacle window 1194 →
+//!    1133 M instructions (−5.1 %), whole-flight p99 1.44 → 1.35–1.37 ms.
+//!    `StructuredOptions::partial_refactor` (default `true`) turns it off.
 //! 3. A guess that no longer changes gives s = max(b − Az, 0) off 𝒜 and
 //!    λ = max(λ, 0) on 𝒜. This point is returned as [`QpStatus::Solved`] only if it
 //!    passes the interior-point method's own convergence test below. It is then
@@ -279,6 +292,12 @@ pub struct StructuredOptions {
     /// flips); `false` settles every guess (the second formulation the tests
     /// compare against).
     pub early_flips: bool,
+    /// After a change of guess in the active-set start, let the Riccati
+    /// recursion refactorise only the stage blocks up to the last one the
+    /// changed rows touch, keeping the factorisation of the later ones (see
+    /// "Active-set start", partial refactorisation); `false` refactorises all
+    /// of them (the second formulation the tests compare against).
+    pub partial_refactor: bool,
 }
 
 impl Default for StructuredOptions {
@@ -291,6 +310,7 @@ impl Default for StructuredOptions {
             active_set: true,
             reuse_factorisation: true,
             early_flips: true,
+            partial_refactor: true,
         }
     }
 }
@@ -307,6 +327,7 @@ impl StructuredOptions {
             active_set: true,
             reuse_factorisation: true,
             early_flips: true,
+            partial_refactor: true,
         }
     }
 }
@@ -743,13 +764,17 @@ impl BlockLdl {
     /// barrier weights and the scaled A. Returns `false` (and leaves the storage
     /// unusable) when the recursion fails its tests: the caller re-assembles and
     /// takes [`BlockLdl::factor_generic`].
-    fn factor_riccati(&mut self, w: &[f64], a: &[f64]) -> bool {
+    ///
+    /// `redo`: the number of leading stage blocks to factorise anew (see
+    /// [`riccati::Plan::factor`]); the others keep the last factorisation, which
+    /// must have been this path's.
+    fn factor_riccati(&mut self, w: &[f64], a: &[f64], redo: usize) -> bool {
         self.ric_active = false;
         let Some(mut plan) = self.ric.take() else {
             return false;
         };
         self.eliminate_leaves();
-        let ok = plan.factor(self, w, a);
+        let ok = plan.factor(self, w, a, redo);
         self.ric = Some(plan);
         if !ok {
             return false;
@@ -1293,6 +1318,10 @@ pub struct StructuredQp {
     /// A's, `ar_val` holds the scaled values, refreshed with A's): A z as row dot
     /// products, with the sum of each row in the same order as a CSC scatter but
     /// without the scatter's zero fill and read-modify-write of the output.
+    /// Per inequality row: the number of leading stage blocks its weight enters
+    /// (its last stage block + 1, through a leaf's neighbours for a leaf; 0 for
+    /// a row on the globals only), for the partial refactorisation.
+    row_redo: Vec<u32>,
     ar_ptr: Vec<usize>,
     ar_col: Vec<u32>,
     ar_nz: Vec<u32>,
@@ -1910,6 +1939,32 @@ impl StructuredQp {
             }
         }
         let ar_val = vec![0.0; nnz];
+        let mut row_redo = vec![0u32; mi];
+        {
+            let stage = |kp: usize| -> u32 {
+                let k = ldl.boff.partition_point(|&o| o <= kp) - 1;
+                if k < nb { k as u32 + 1 } else { 0 }
+            };
+            for j in 0..n {
+                let kp = kpos[j];
+                let need = if kp < ldl.ncore {
+                    stage(kp)
+                } else {
+                    let l = kp - ldl.ncore;
+                    ldl.lnbr[ldl.lptr[l]..ldl.lptr[l + 1]]
+                        .iter()
+                        .map(|&q| stage(q))
+                        .max()
+                        .unwrap_or(0)
+                };
+                for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                    let r = data.a.rowval[t];
+                    if r >= me {
+                        row_redo[r - me] = row_redo[r - me].max(need);
+                    }
+                }
+            }
+        }
         let mut qp = StructuredQp {
             opt,
             n,
@@ -2017,6 +2072,7 @@ impl StructuredQp {
             ai_rowval,
             ai_nz,
             ai_val,
+            row_redo,
             ar_ptr,
             ar_col,
             ar_nz,
@@ -2386,6 +2442,15 @@ impl StructuredQp {
     /// reads, `ric_copy`), else, or when the recursion fails its tests, by the
     /// generic path on the full matrix.
     fn assemble_factor(&mut self) {
+        self.assemble_factor_from(usize::MAX);
+    }
+
+    /// [`StructuredQp::assemble_factor`] where the Riccati recursion factorises
+    /// only the stage blocks `..redo` anew (the caller vouches that the last
+    /// factorisation was the Riccati one and that nothing in blocks `redo..`
+    /// changed since); the assembly, the leaves and the global block are done in
+    /// full.
+    fn assemble_factor_from(&mut self, redo: usize) {
         self.as_fact_valid = false;
         if self.ldl.ric.is_some() && !self.ric_off {
             let m = &mut self.ldl.m;
@@ -2396,7 +2461,7 @@ impl StructuredQp {
                 m[l as usize] = self.base[l as usize];
             }
             self.pairs.add_to(m, &self.w);
-            if !self.ldl.factor_riccati(&self.w, &self.a_nzval) {
+            if !self.ldl.factor_riccati(&self.w, &self.a_nzval, redo) {
                 self.riccati_failed();
             }
             return;
@@ -3459,7 +3524,27 @@ impl StructuredQp {
                 carry = self.res_carry;
             } else {
                 facts += 1;
-                self.assemble_factor();
+                // After a change of guess on the Riccati factorisation of the last
+                // guess, only the blocks up to the last one a changed row touches
+                // are factorised anew.
+                let redo = if self.opt.partial_refactor
+                    && self.as_fact_valid
+                    && self.ldl.ric_active
+                    && !self.ric_off
+                {
+                    let mut redo = 0u32;
+                    for ((&a, &f), &rr) in
+                        self.act.iter().zip(&self.as_fact_act).zip(&self.row_redo)
+                    {
+                        if a != f {
+                            redo = redo.max(rr);
+                        }
+                    }
+                    redo as usize
+                } else {
+                    usize::MAX
+                };
+                self.assemble_factor_from(redo);
                 self.as_fact_act.copy_from_slice(&self.act);
                 self.as_fact_valid = true;
             }
@@ -4062,6 +4147,80 @@ mod tests {
             }
         }
         assert!(dropped > 0, "no row left its guess");
+    }
+
+    /// The partial refactorisation after a change of guess is the full one, to
+    /// the bit: on recorded UAV QPs with 8 obstacles and on seeded random
+    /// multistage QPs, a random guess is factorised, rows whose weight enters
+    /// only the first blocks change, and the factorisation of the new guess from
+    /// those blocks must give the same pivots, regularisation count and KKT
+    /// solution as a factorisation of all of them.
+    #[test]
+    fn partial_refactorisation_equals_full() {
+        use rand::{Rng, SeedableRng};
+        let s = scenario("uav_cluttered.toml");
+        let mut qps = record_qps(&s, 24, 8, 4);
+        for seed in 0..40u64 {
+            qps.push(seeded_qp(4000 + seed, seed, 3, 12).1);
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut partial, mut cases) = (0usize, 0usize);
+        for (q, qp) in qps.iter().enumerate() {
+            let Ok(mut st) = StructuredQp::new(qp, StructuredOptions::default()) else {
+                continue;
+            };
+            if st.ldl.ric.is_none() || st.mi == 0 {
+                continue;
+            }
+            let nb = st.ldl.nb;
+            for trial in 0..4 {
+                for i in 0..st.mi {
+                    st.act[i] = rng.gen_bool(0.3);
+                }
+                let weights = |st: &mut StructuredQp| {
+                    for (w, &a) in st.w.iter_mut().zip(&st.act) {
+                        *w = if a { AS_W } else { AS_W_OFF };
+                    }
+                };
+                weights(&mut st);
+                st.ric_off = false;
+                st.assemble_factor();
+                if !st.ldl.ric_active {
+                    continue;
+                }
+                // change rows that enter blocks ..limit only
+                let limit = rng.gen_range(0..=nb) as u32;
+                let mut redo = 0u32;
+                for i in 0..st.mi {
+                    if st.row_redo[i] <= limit && rng.gen_bool(0.2) {
+                        st.act[i] = !st.act[i];
+                        redo = redo.max(st.row_redo[i]);
+                    }
+                }
+                weights(&mut st);
+                let rhs: Vec<f64> = (0..st.kv.len()).map(|_| rng.gen_range(-1.0..1.0)).collect();
+                st.assemble_factor_from(redo as usize);
+                let ok_part = st.ldl.ric_active;
+                let (d1, n1) = (st.ldl.d.clone(), st.ldl.n_dyn);
+                let mut x1 = rhs.clone();
+                st.ldl.solve(&mut x1);
+                st.assemble_factor();
+                assert_eq!(ok_part, st.ldl.ric_active, "QP {q} trial {trial}");
+                if !ok_part {
+                    continue;
+                }
+                let mut x2 = rhs.clone();
+                st.ldl.solve(&mut x2);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(n1, st.ldl.n_dyn, "QP {q} trial {trial}: regularisations");
+                assert_eq!(bits(&d1), bits(&st.ldl.d), "QP {q} trial {trial}: pivots");
+                assert_eq!(bits(&x1), bits(&x2), "QP {q} trial {trial}: solution");
+                cases += 1;
+                partial += usize::from((redo as usize) < nb);
+            }
+        }
+        eprintln!("partial refactorisation: {partial} of {cases} cases skipped blocks");
+        assert!(cases >= 40 && partial * 2 >= cases, "{partial} of {cases}");
     }
 
     #[test]

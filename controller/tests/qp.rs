@@ -193,6 +193,7 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                             active_set: false,
                             reuse_factorisation: false,
                             early_flips: false,
+                            partial_refactor: false,
                         },
                     )
                     .unwrap(),

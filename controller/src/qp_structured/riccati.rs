@@ -175,6 +175,8 @@ struct Blk {
 #[derive(Debug, Clone)]
 pub(super) struct Plan {
     blocks: Vec<Blk>,
+    /// Dynamic regularisations of each block's pivots in its last factorisation.
+    bdyn: Vec<u32>,
     t: Vec<f64>,
     /// F' of every block as a dense column-major nx × nr matrix (zeros off its
     /// pattern), for the dense products of the pair elimination.
@@ -416,6 +418,7 @@ impl Plan {
             }
         }
         Some(Plan {
+            bdyn: vec![0; blocks.len()],
             blocks,
             t: vec![0.0; toff],
             fd: vec![0.0; fdoff],
@@ -472,12 +475,34 @@ impl Plan {
     /// adds the globals' Schur complement to the global block (not factorised
     /// here). Returns `false` when a P_k fails the tests of the module docs: the
     /// caller then re-assembles the full matrix for the generic factorisation.
-    pub(super) fn factor(&mut self, ldl: &mut BlockLdl, w: &[f64], a: &[f64]) -> bool {
+    ///
+    /// Only blocks `..redo` are factorised anew (`redo` = the number of blocks,
+    /// all of them, in general). Blocks `redo..` keep the previous factorisation
+    /// of this plan, which the caller vouches for: their entries, and those of
+    /// every later block, are the same as then (the recursion runs backward, so
+    /// block k depends on blocks k.. only). Their globals' parts join the global
+    /// block in the order of a full factorisation, so the result is the same to
+    /// the bit.
+    pub(super) fn factor(&mut self, ldl: &mut BlockLdl, w: &[f64], a: &[f64], redo: usize) -> bool {
         let nb = ldl.nb;
         let ng = ldl.bsize(nb);
         let gd = ldl.doff[nb];
         let na = ldl.gact.len();
-        for k in (0..nb).rev() {
+        let redo = redo.min(nb);
+        for k in (redo..nb).rev() {
+            let b = &self.blocks[k];
+            let (nt, nr) = (b.nt, b.nr);
+            let tk = &self.t[b.toff..b.toff + nt * nt];
+            for c in 0..na {
+                let pc = ldl.gact[c];
+                for a in c..na {
+                    let pa = ldl.gact[a];
+                    ldl.m[gd + pc * ng + pa] += tk[(nr + c) * nt + nr + a];
+                }
+            }
+            ldl.n_dyn += self.bdyn[k] as usize;
+        }
+        for k in (0..redo).rev() {
             let (head, tail) = self.blocks.split_at(k + 1);
             let b = &head[k];
             let nt = b.nt;
@@ -635,6 +660,7 @@ impl Plan {
             // Schur complement, four U columns per pass: T[r, c] −= Σ_j W[r, j] W[c, j] / d_j
             // with W the unscaled columns (scaled to L last).
             let nu = b.nu;
+            let mut ndyn = 0u32;
             for j in 0..nu {
                 let (done, rest) = tk.split_at_mut((j + 1) * nt);
                 let colj = &mut done[j * nt..];
@@ -643,11 +669,11 @@ impl Plan {
                 if ldl.signs[kp] > 0 {
                     if p <= DYN_EPS {
                         p = DYN_DELTA;
-                        ldl.n_dyn += 1;
+                        ndyn += 1;
                     }
                 } else if p >= -DYN_EPS {
                     p = -DYN_DELTA;
-                    ldl.n_dyn += 1;
+                    ndyn += 1;
                 }
                 if !p.is_finite() {
                     return false;
@@ -669,6 +695,8 @@ impl Plan {
                     }
                 }
             }
+            self.bdyn[k] = ndyn;
+            ldl.n_dyn += ndyn as usize;
             // the trailing part (X_k, globals) −= W D⁻¹ Wᵀ = W Lᵀ, one dense product
             // on the whole square (the upper triangle is never read)
             let ntr = nt - nu;
