@@ -1032,7 +1032,7 @@ impl BlockLdl {
     }
 }
 
-/// One contribution w_r · a[nz1] · a[nz2] of an inequality row to the KKT matrix.
+/// One contribution w_r · a\[nz1\] · a\[nz2\] of an inequality row to the KKT matrix.
 #[derive(Debug, Clone, Copy)]
 struct Pair {
     dest: u32,
