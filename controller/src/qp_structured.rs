@@ -101,8 +101,11 @@
 //!    `partial_refactorisation_equals_full`). The assembly, the leaves and the
 //!    global block are still done in full. On the replayed UAV flight a change
 //!    of guess refactorises 64 % of the blocks on average; obstacle window 1194 →
-//!    1133 M instructions (−5.1 %), whole-flight p99 1.44 → 1.35–1.37 ms.
-//!    `StructuredOptions::partial_refactor` (default `true`) turns it off.
+//!    1133 M instructions (−5.1 %), whole-flight p99 1.44 → 1.35–1.37 ms. The
+//!    same holds at a new QP's first factorisation when rows inside the last
+//!    guess moved in place (an SQP iteration re-linearises the avoidance rows):
+//!    the blocks those rows enter are refactorised with the rest of the change.
+//!    `StructuredOptions::partial_refactor` (default `true`) turns both off.
 //! 3. A guess that no longer changes gives s = max(b − Az, 0) off 𝒜 and
 //!    λ = max(λ, 0) on 𝒜. This point is returned as [`QpStatus::Solved`] only if it
 //!    passes the interior-point method's own convergence test below. It is then
@@ -130,7 +133,10 @@
 //! flight 893 → 817 M instructions, −8.6 %).
 //!
 //! A moved entry inside the guess (an active avoidance row, re-linearised)
-//! changes the matrix by 1e8·Δ(aaᵀ) and drops the factorisation. The reused
+//! changes the matrix by 1e8·Δ(aaᵀ): the start then factorises, but with the
+//! partial refactorisation (below) only from the last stage block such a row
+//! enters (`fact_stale`; obstacle window 1133 → 1095 M instructions, −3.4 %).
+//! Without it, the factorisation is dropped. The reused
 //! start costs no factorisation, and `iterations` counts none for it. Measured
 //! (replay, no deadline): the whole UAV flight needs 1.00 factorisations per
 //! step instead of 1.64, and the median step takes 1.34 instead of 2.01 ms. The
@@ -1294,6 +1300,12 @@ pub struct StructuredQp {
     /// The guess of the factorisation in `ldl` (meaningful while
     /// `as_fact_valid`).
     as_fact_act: Vec<bool>,
+    /// While `as_fact_valid`: `Some(k)` when rows inside the guess `as_fact_act`
+    /// moved in place since that factorisation, all of them entering the first k
+    /// stage blocks only (their `row_redo`), so the Riccati factorisation of
+    /// blocks k.. still holds and the next one may start there (partial
+    /// refactorisation); `None` when nothing inside the guess moved.
+    fact_stale: Option<u32>,
     /// Active-set starts (since construction) that began from the factorisation
     /// of the previous solve instead of a new one (diagnostics).
     pub as_reused: u64,
@@ -2061,6 +2073,7 @@ impl StructuredQp {
             act: vec![false; mi],
             as_fact_valid: false,
             as_fact_act: vec![false; mi],
+            fact_stale: None,
             as_reused: 0,
             res_last: Residuals::default(),
             res_carry: false,
@@ -2218,10 +2231,18 @@ impl StructuredQp {
         for &t in &self.chg {
             let t = t as usize;
             let (j, r) = (self.a_col[t] as usize, self.a_rowval[t] as usize);
-            // a moved row inside the factorised guess changes its matrix; one
-            // outside it changes the matrix by its weight AS_W_OFF only
+            // a moved row inside the factorised guess changes its matrix (only in
+            // the blocks it enters, for the partial refactorisation); one outside it
+            // changes the matrix by its weight AS_W_OFF only
             if self.as_fact_act[r - self.me] {
-                self.as_fact_valid = false;
+                if self.opt.partial_refactor && self.ldl.ric_active && !self.ric_off {
+                    let k = self.row_redo[r - self.me];
+                    self.fact_stale = Some(self.fact_stale.map_or(k, |s| s.max(k)));
+                    // the last residuals no longer hold at the guess's rows
+                    self.res_carry = false;
+                } else {
+                    self.as_fact_valid = false;
+                }
             }
             self.a_orig[t] = a_new[t];
             let v = self.a_orig[t] * self.esc[r] * self.dsc[j];
@@ -2452,6 +2473,7 @@ impl StructuredQp {
     /// full.
     fn assemble_factor_from(&mut self, redo: usize) {
         self.as_fact_valid = false;
+        self.fact_stale = None;
         if self.ldl.ric.is_some() && !self.ric_off {
             let m = &mut self.ldl.m;
             for &(a, len) in &self.ric_copy {
@@ -3515,6 +3537,7 @@ impl StructuredQp {
             if facts == 0
                 && self.opt.reuse_factorisation
                 && self.as_fact_valid
+                && self.fact_stale.is_none()
                 && self.act == self.as_fact_act
             {
                 // the last solve ended on this guess's factorisation and the data
@@ -3532,7 +3555,7 @@ impl StructuredQp {
                     && self.ldl.ric_active
                     && !self.ric_off
                 {
-                    let mut redo = 0u32;
+                    let mut redo = self.fact_stale.unwrap_or(0);
                     for ((&a, &f), &rr) in
                         self.act.iter().zip(&self.as_fact_act).zip(&self.row_redo)
                     {
@@ -3991,6 +4014,7 @@ mod tests {
     fn factorisation_reuse_follows_the_moved_rows() {
         use rand::Rng;
         let (mut reused_ok, mut dropped, mut carried) = (0u32, 0u32, 0u32);
+        let mut stale_kept = 0u32;
         for seed in 0..60u64 {
             let (mut rng, mut qp, mut st) = solved_random_qp(5000, seed);
             st.warm_start_next(true);
@@ -4003,10 +4027,20 @@ mod tests {
                 let row = qp.a.rowval[t] - qp.n_eq;
                 qp.a.nzval[t] *= 1.001;
                 let (valid, inside) = (st.as_fact_valid, st.as_fact_act[row]);
+                let partial = st.ldl.ric_active && !st.ric_off;
                 let in_place = st.in_place_updates;
                 st.update(&qp).unwrap();
                 if st.in_place_updates > in_place {
-                    assert_eq!(st.as_fact_valid, valid && !inside, "seed {seed}");
+                    // inside the guess, the Riccati factorisation is kept for a
+                    // partial refactorisation from the row's blocks on
+                    assert_eq!(
+                        st.as_fact_valid,
+                        valid && (!inside || partial),
+                        "seed {seed}"
+                    );
+                    let stale = valid && inside && partial;
+                    assert_eq!(st.fact_stale.is_some(), stale, "seed {seed}");
+                    stale_kept += u32::from(stale);
                 } else {
                     assert!(!st.as_fact_valid, "seed {seed}: a full update keeps it");
                 }
@@ -4045,12 +4079,15 @@ mod tests {
             }
         }
         eprintln!(
-            "factorisation reuse: {reused_ok} solves finished from it, {dropped} dropped, {carried} carried residuals checked"
+            "factorisation reuse: {reused_ok} solves finished from it, {dropped} dropped, {stale_kept} kept for a partial refactorisation, {carried} carried residuals checked"
         );
         assert!(carried >= 60, "{carried}");
         let c = QpSolver::counters(&solved_random_qp(5000, 0).2);
         assert_eq!((c.active_set_solved, c.factorisations_reused), (0, 0));
-        assert!(reused_ok >= 60 && dropped >= 10, "{reused_ok} / {dropped}");
+        assert!(
+            reused_ok >= 60 && dropped + stale_kept >= 10 && stale_kept > 0,
+            "{reused_ok} / {dropped} / {stale_kept}"
+        );
     }
 
     /// The active-set start on seeded random multistage QPs whose linear cost is
@@ -4152,9 +4189,11 @@ mod tests {
     /// The partial refactorisation after a change of guess is the full one, to
     /// the bit: on recorded UAV QPs with 8 obstacles and on seeded random
     /// multistage QPs, a random guess is factorised, rows whose weight enters
-    /// only the first blocks change, and the factorisation of the new guess from
-    /// those blocks must give the same pivots, regularisation count and KKT
-    /// solution as a factorisation of all of them.
+    /// only the first blocks change (in half of the trials their entries of A
+    /// also move in place, as an SQP iteration moves the linearised rows), and
+    /// the factorisation of the new guess from those blocks must give the same
+    /// pivots, regularisation count and KKT solution as a factorisation of all of
+    /// them.
     #[test]
     fn partial_refactorisation_equals_full() {
         use rand::{Rng, SeedableRng};
@@ -4164,7 +4203,7 @@ mod tests {
             qps.push(seeded_qp(4000 + seed, seed, 3, 12).1);
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let (mut partial, mut cases) = (0usize, 0usize);
+        let (mut partial, mut cases, mut moved_cases) = (0usize, 0usize, 0usize);
         for (q, qp) in qps.iter().enumerate() {
             let Ok(mut st) = StructuredQp::new(qp, StructuredOptions::default()) else {
                 continue;
@@ -4173,6 +4212,7 @@ mod tests {
                 continue;
             }
             let nb = st.ldl.nb;
+            let mut cur = qp.clone();
             for trial in 0..4 {
                 for i in 0..st.mi {
                     st.act[i] = rng.gen_bool(0.3);
@@ -4188,9 +4228,38 @@ mod tests {
                 if !st.ldl.ric_active {
                     continue;
                 }
-                // change rows that enter blocks ..limit only
+                // as the active-set start records its factorisation
+                st.as_fact_act.copy_from_slice(&st.act);
+                st.as_fact_valid = true;
+                // change rows that enter blocks ..limit only: half of the trials also
+                // move their entries of A in place first (inside and outside the guess)
                 let limit = rng.gen_range(0..=nb) as u32;
                 let mut redo = 0u32;
+                if trial % 2 == 1 {
+                    let mut moved = cur.clone();
+                    for t in 0..moved.a.nzval.len() {
+                        let r = moved.a.rowval[t];
+                        if r >= moved.n_eq
+                            && st.row_redo[r - moved.n_eq] <= limit
+                            && rng.gen_bool(0.3)
+                        {
+                            moved.a.nzval[t] *= 1.0 + rng.gen_range(-1e-3..1e-3);
+                            redo = redo.max(st.row_redo[r - moved.n_eq]);
+                        }
+                    }
+                    let before = st.in_place_updates;
+                    st.update(&moved).unwrap();
+                    if st.in_place_updates == before {
+                        continue;
+                    }
+                    assert!(
+                        st.as_fact_valid,
+                        "QP {q} trial {trial}: kept after the move"
+                    );
+                    assert!(st.fact_stale.unwrap_or(0) <= redo, "QP {q} trial {trial}");
+                    cur = moved;
+                    moved_cases += 1;
+                }
                 for i in 0..st.mi {
                     if st.row_redo[i] <= limit && rng.gen_bool(0.2) {
                         st.act[i] = !st.act[i];
@@ -4219,8 +4288,13 @@ mod tests {
                 partial += usize::from((redo as usize) < nb);
             }
         }
-        eprintln!("partial refactorisation: {partial} of {cases} cases skipped blocks");
-        assert!(cases >= 40 && partial * 2 >= cases, "{partial} of {cases}");
+        eprintln!(
+            "partial refactorisation: {partial} of {cases} cases skipped blocks, {moved_cases} after moving A in place"
+        );
+        assert!(
+            cases >= 40 && partial * 2 >= cases && moved_cases >= 20,
+            "{partial} of {cases}, {moved_cases}"
+        );
     }
 
     #[test]
