@@ -1841,6 +1841,31 @@ impl StructuredQp {
                 }
             }
         }
+        // per inequality row: the stage blocks its weight enters (partial refactorisation)
+        let stage = |kp: usize| -> u32 {
+            let k = blk(kp).0;
+            if k < nb { k as u32 + 1 } else { 0 }
+        };
+        let mut row_redo = vec![0u32; mi];
+        for j in 0..n {
+            let kp = kpos[j];
+            let need = if kp < ncore {
+                stage(kp)
+            } else {
+                let l = kp - ncore;
+                lnbr[lptr[l]..lptr[l + 1]]
+                    .iter()
+                    .map(|&q| stage(q))
+                    .max()
+                    .unwrap_or(0)
+            };
+            for t in data.a.colptr[j]..data.a.colptr[j + 1] {
+                let r = data.a.rowval[t];
+                if r >= me {
+                    row_redo[r - me] = row_redo[r - me].max(need);
+                }
+            }
+        }
         // structural pattern of the assembled matrix (after the leaves)
         let mut pat = vec![false; total];
         for &(a, c) in &ents {
@@ -1951,32 +1976,6 @@ impl StructuredQp {
             }
         }
         let ar_val = vec![0.0; nnz];
-        let mut row_redo = vec![0u32; mi];
-        {
-            let stage = |kp: usize| -> u32 {
-                let k = ldl.boff.partition_point(|&o| o <= kp) - 1;
-                if k < nb { k as u32 + 1 } else { 0 }
-            };
-            for j in 0..n {
-                let kp = kpos[j];
-                let need = if kp < ldl.ncore {
-                    stage(kp)
-                } else {
-                    let l = kp - ldl.ncore;
-                    ldl.lnbr[ldl.lptr[l]..ldl.lptr[l + 1]]
-                        .iter()
-                        .map(|&q| stage(q))
-                        .max()
-                        .unwrap_or(0)
-                };
-                for t in data.a.colptr[j]..data.a.colptr[j + 1] {
-                    let r = data.a.rowval[t];
-                    if r >= me {
-                        row_redo[r - me] = row_redo[r - me].max(need);
-                    }
-                }
-            }
-        }
         let mut qp = StructuredQp {
             opt,
             n,
@@ -2235,7 +2234,7 @@ impl StructuredQp {
             // the blocks it enters, for the partial refactorisation); one outside it
             // changes the matrix by its weight AS_W_OFF only
             if self.as_fact_act[r - self.me] {
-                if self.opt.partial_refactor && self.ldl.ric_active && !self.ric_off {
+                if self.partial_possible() {
                     let k = self.row_redo[r - self.me];
                     self.fact_stale = Some(self.fact_stale.map_or(k, |s| s.max(k)));
                     // the last residuals no longer hold at the guess's rows
@@ -2490,6 +2489,12 @@ impl StructuredQp {
         }
         self.assemble_full();
         self.ldl.factor_generic();
+    }
+
+    /// Whether the factorisation in storage may be refactorised in part: the
+    /// option is on and the last factorisation took the Riccati path.
+    fn partial_possible(&self) -> bool {
+        self.opt.partial_refactor && self.ldl.ric_active && !self.ric_off
     }
 
     /// Replaces a failed Riccati factorisation (its tests, or an overflow in the
@@ -3550,11 +3555,7 @@ impl StructuredQp {
                 // After a change of guess on the Riccati factorisation of the last
                 // guess, only the blocks up to the last one a changed row touches
                 // are factorised anew.
-                let redo = if self.opt.partial_refactor
-                    && self.as_fact_valid
-                    && self.ldl.ric_active
-                    && !self.ric_off
-                {
+                let redo = if self.as_fact_valid && self.partial_possible() {
                     let mut redo = self.fact_stale.unwrap_or(0);
                     for ((&a, &f), &rr) in
                         self.act.iter().zip(&self.as_fact_act).zip(&self.row_redo)

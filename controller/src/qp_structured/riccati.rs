@@ -189,8 +189,8 @@ pub(super) struct Plan {
     pf: Vec<f64>,
     /// 1 / e of every pair (offset `pfoff`-like: `eoff` of the block).
     ei: Vec<f64>,
-    /// Scratch: Z = [F'ᵀ P; −C] (column-major nt × nx), two nx vectors, one nt
-    /// vector.
+    /// Scratch: Z = [F'ᵀ P; −C] (column-major nt × nx), two vectors of nx + na
+    /// (a pair's states, then the globals), one nt vector.
     q: Vec<f64>,
     wa: Vec<f64>,
     wb: Vec<f64>,
@@ -485,21 +485,11 @@ impl Plan {
     /// the bit.
     pub(super) fn factor(&mut self, ldl: &mut BlockLdl, w: &[f64], a: &[f64], redo: usize) -> bool {
         let nb = ldl.nb;
-        let ng = ldl.bsize(nb);
-        let gd = ldl.doff[nb];
         let na = ldl.gact.len();
         let redo = redo.min(nb);
         for k in (redo..nb).rev() {
             let b = &self.blocks[k];
-            let (nt, nr) = (b.nt, b.nr);
-            let tk = &self.t[b.toff..b.toff + nt * nt];
-            for c in 0..na {
-                let pc = ldl.gact[c];
-                for a in c..na {
-                    let pa = ldl.gact[a];
-                    ldl.m[gd + pc * ng + pa] += tk[(nr + c) * nt + nr + a];
-                }
-            }
+            add_globals(ldl, b, &self.t[b.toff..b.toff + b.nt * b.nt]);
             ldl.n_dyn += self.bdyn[k] as usize;
         }
         for k in (0..redo).rev() {
@@ -726,14 +716,7 @@ impl Plan {
                     return false;
                 }
             }
-            // the globals' part joins the global block
-            for c in 0..na {
-                let pc = ldl.gact[c];
-                for a in c..na {
-                    let pa = ldl.gact[a];
-                    ldl.m[gd + pc * ng + pa] += tk[(nr + c) * nt + nr + a];
-                }
-            }
+            add_globals(ldl, b, tk);
         }
         true
     }
@@ -866,6 +849,21 @@ impl Plan {
                     r[b.lam[i]] = self.wb[i];
                 }
             }
+        }
+    }
+}
+
+/// Adds block b's globals' part (the trailing na × na of its finished work
+/// matrix `tk`) to the global block of `ldl`.
+fn add_globals(ldl: &mut BlockLdl, b: &Blk, tk: &[f64]) {
+    let nb = ldl.nb;
+    let (ng, gd, na) = (ldl.bsize(nb), ldl.doff[nb], ldl.gact.len());
+    let (nt, nr) = (b.nt, b.nr);
+    for c in 0..na {
+        let pc = ldl.gact[c];
+        for a in c..na {
+            let pa = ldl.gact[a];
+            ldl.m[gd + pc * ng + pa] += tk[(nr + c) * nt + nr + a];
         }
     }
 }
