@@ -112,7 +112,24 @@
 //!    exact up to rounding: s∘λ = 0, and its violation is at the rounding level.
 //!
 //! Anything else hands the QP to the interior-point method, from its usual warm
-//! start. The outcome's `iterations` counts the factorisations of both.
+//! start. The outcome's `iterations` counts the factorisations of both. A
+//! multiplier iteration that stalls (the primal residual shrinks by less than
+//! 10× in a solve while still above 10·`tol`: rows that cannot all hold at
+//! once) hands over at once (`AS_STALL`).
+//!
+//! **After a failed start** the QP has moved too far for the last active set,
+//! and the interior-point method's warm start is widened: its complementarity
+//! floor μ_w grows with the new primal residual by 0.1 instead of 2e-4
+//! (`WARM_MU_RESIDUAL_AS`). With 2e-4 a UAV QP whose new primal residual was
+//! ~0.05 started at μ_w ~1e-5, and its steps jammed at lengths 1e-8…1e-5 on
+//! the input bounds until the crawl re-centring, 26 iterations in all (an
+//! obstacle window step of the replayed flight). Measured together with the
+//! stall exit (replays without deadlines; code `b6c51ae` → this): the UAV
+//! flight's 14 failed starts and its cold first step 185 → 139 interior-point
+//! iterations, obstacle window 1097 → 992 M instructions (−9.5 %); ball-on-plate
+//! t1 6.46 → 5.66 factorisations per step, 128.2 → 112.3 M instructions
+//! (−12.4 %); first 1500 steps of an N = 150 flight 8.67 → 7.75 factorisations
+//! per step (−11 %).
 //!
 //! **Reusing the last factorisation.** The start's matrix depends only on the
 //! data and the guess: the weights are the constants 1e8 and 1e-8, not the
@@ -226,7 +243,8 @@
 //!   multiplier iteration, sign update, at most 8 factorisations). If that
 //!   passes the convergence test, the QP is [`QpStatus::Solved`] exactly;
 //!   otherwise the best iterate is returned as [`QpStatus::AlmostSolved`]. Found
-//!   by the warm-started closed-loop test: a ball-on-plate t2 QP whose IPM, at
+//!   by the warm-started closed-loop test (test `polish_finishes_late_interior_point_iterates`
+//!   now drives it directly): a ball-on-plate t2 QP whose IPM, at
 //!   α_aff = 0.037 and σ = 0.88, let the corrector raise μ from 5.2e-8 to
 //!   1.4e-5, and stopped 1.6e-5 above Clarabel's objective. Polished, it matches
 //!   Clarabel. Tried as an early exit for every solve (polish once the merit is
@@ -392,6 +410,18 @@ const WARM_MU_RESIDUAL: f64 = 2e-4;
 const WARM_MU_DUAL: f64 = 2e-3;
 /// Warm start: absolute complementarity floor.
 const WARM_MU_MIN: f64 = 1e-8;
+/// Warm start after a failed active-set start: the primal-residual factor of
+/// μ_w, in place of [`WARM_MU_RESIDUAL`]. The interior-point method then only
+/// runs on the QPs whose solution moved too far for the last active set (a newly
+/// sensed obstacle, a saturation reached), and there 2e-4 left μ_w ~1e-5 against
+/// a primal residual ~0.05: the first steps jammed at lengths 1e-8…1e-5 until the
+/// crawl re-centring. Measured (interior-point iterations after the failed starts
+/// of the replayed UAV flight, 14 QPs, plus its cold first step; factorisations per
+/// step of the replayed ball-on-plate t1 and of the first 1500 steps of a replayed
+/// N = 150 flight, all without deadlines): 2e-4: 185, 6.46, 8.67; 2e-3: 155, 6.08;
+/// 2e-2: 157, 5.70; 5e-2: 150, 5.59; **0.1: 139, 5.66, 7.87**; 0.5: 136, 5.93; 1:
+/// 136, 6.10.
+const WARM_MU_RESIDUAL_AS: f64 = 0.1;
 /// Active-set start: barrier weight of a row guessed active (an equality,
 /// enforced by this penalty and the multiplier iteration), and of a row guessed
 /// inactive (λ = 0; the small weight only keeps the pivots of variables whose
@@ -409,6 +439,16 @@ const AS_SETTLE_DRES: f64 = 1e-3;
 /// relative residuals are within this multiple of the tolerance (module docs,
 /// "Active-set start", step 2).
 const EARLY_FLIP_TOL: f64 = 10.0;
+/// Active-set start: a multiplier iteration that shrinks the primal residual by
+/// less than this factor in one solve, while it is still above
+/// [`EARLY_FLIP_TOL`] times the tolerance, has met a guess that its rows cannot
+/// all hold (more active rows than the QP can meet, or dependent ones: the
+/// penalised iteration then only finds their least-squares compromise), and
+/// hands over to the interior-point method at once instead of after
+/// [`AS_SOLVES`] solves. On a replayed N = 150 take-off 77 of 150 failed starts
+/// ended that way after one factorisation, their primal residual stuck at
+/// 1e-6…0.09; the exit changes no QP of the N = 50 flight.
+const AS_STALL: f64 = 0.1;
 /// Ruiz equilibration passes.
 const RUIZ_ITERS: usize = 4;
 /// Bounds of the equilibration factors.
@@ -2850,13 +2890,17 @@ impl StructuredQp {
     /// first Newton steps long.
     /// Elastic slacks of violated rows are raised first.
     ///
+    /// After a failed active-set start (`after_as`) the new QP is by that token far
+    /// from the last solution, and the primal-residual factor is
+    /// [`WARM_MU_RESIDUAL_AS`].
+    ///
     /// Measured against shifted starts (UAV, 200 closed-loop steps, 8 obstacles,
     /// with this re-centring but before the residual term, qp_tol 1e-6): the
     /// unshifted point needed 3.8 IPM iterations per step; shifted by one stage
     /// (primal and the multipliers of matching rows) 14.0, the shifted primal with
     /// unshifted multipliers 8.0, the Lemma-3 candidate plan as primal 8.0. At
     /// Ts = 10 ms the unshifted pair is close and, unlike the others, consistent.
-    fn warm_point(&mut self) {
+    fn warm_point(&mut self, after_as: bool) {
         let me = self.me;
         let c = self.csc;
         self.load_last_point();
@@ -2903,9 +2947,14 @@ impl StructuredQp {
         // ... and so does its dual residual (a re-linearised penalty changes Aᵀλ even
         // where the primal point still fits).
         let dw = self.dual_residual_rel();
+        let mu_res = if after_as {
+            WARM_MU_RESIDUAL_AS
+        } else {
+            WARM_MU_RESIDUAL
+        };
         let mu_w = (WARM_MU_FACTOR * mu / self.mi.max(1) as f64)
             .max(WARM_MU_MIN)
-            .max(WARM_MU_RESIDUAL * pw)
+            .max(mu_res * pw)
             .max(WARM_MU_DUAL * dw);
         let floor = mu_w.sqrt();
         for i in 0..self.mi {
@@ -3160,10 +3209,10 @@ impl QpSolver for StructuredQp {
                 self.as_wasted += u64::from(facts);
                 // the interior-point method starts as if the attempt had not run
                 self.reset_solve_state();
-                self.warm_point();
+                self.warm_point(true);
             }
         } else if warm {
-            self.warm_point();
+            self.warm_point(false);
         } else {
             self.initial_point();
         }
@@ -3577,6 +3626,7 @@ impl StructuredQp {
             // λ = 0 on the others, so its fixed point is the exact solution; with
             // the weights above it contracts by ~1e-8 per step.
             let mut settled = None;
+            let mut last_pres = f64::INFINITY;
             for solves in 0..AS_SOLVES {
                 self.pin_active_set();
                 // the carried residuals leave P z and Aᵀ(y, λ) unevaluated
@@ -3595,6 +3645,11 @@ impl StructuredQp {
                     settled = Some(r);
                     break;
                 }
+                if r.pres > AS_STALL * last_pres && r.pres > EARLY_FLIP_TOL * tol {
+                    // stalled: the guess is inconsistent (see AS_STALL)
+                    return (false, facts);
+                }
+                last_pres = r.pres;
                 if self.opt.early_flips
                     && solves > 0
                     && r.pres <= EARLY_FLIP_TOL * tol
@@ -3928,8 +3983,12 @@ mod tests {
                 assert!(rel <= 1e-6, "{name} {i}: objective {os} vs {oc} ({rel:e})");
                 assert!(viol <= 1e-6, "{name} {i}: violation {viol:e}");
                 if st.as_solved + st.polish_solved > before {
-                    // an exact active-set solution: feasible to rounding
-                    assert!(viol <= 1e-9, "{name} {i}: active-set violation {viol:e}");
+                    // an exact active-set solution: its multiplier iteration settles
+                    // at a row-relative primal residual of 0.1·qp_tol (1e-9 ·
+                    // (1 + |b| + |A z|) in the scaled rows), so in the QP's own units
+                    // its violation is within qp_tol = 1e-8 (up to 1.6e-9 measured on
+                    // the ball-on-plate t2 chain), a hundredth of the bound
+                    assert!(viol <= 1e-8, "{name} {i}: active-set violation {viol:e}");
                 }
             }
             eprintln!(
@@ -3941,12 +4000,6 @@ mod tests {
                 st.polish_solved
             );
             assert_eq!(almost, 0, "{name}: {almost} QPs AlmostSolved");
-            if name == "ball_plate_t2.toml" {
-                // the sequence that exercises the polish (measured: 1 stall with
-                // early flips, 2 without)
-                assert!(st.polish_solved >= 1, "{name}: no stall polished");
-                assert!(fresh.polish_solved >= 1, "{name}: no stall polished");
-            }
             assert_eq!(fresh.as_reused, 0);
             let c = st.counters();
             assert_eq!(
@@ -4088,6 +4141,63 @@ mod tests {
         assert!(
             reused_ok >= 60 && dropped + stale_kept >= 10 && stale_kept > 0,
             "{reused_ok} / {dropped} / {stale_kept}"
+        );
+    }
+
+    /// The polish (module docs, "Termination") on its own. The closed-loop chains
+    /// no longer stall often enough to exercise it (the ball-on-plate t2 chain had
+    /// one or two stalls before the warm start after a failed active-set start
+    /// changed, none after), so it is driven directly: interior-point iterates of
+    /// recorded ball-on-plate t2 and UAV QPs, cold and stopped one to four
+    /// iterations before convergence, go through `active_set_polish`. Every one it
+    /// finishes must match Clarabel to the 1e-6 and be feasible to qp_tol,
+    /// and the polish must finish most of them.
+    #[test]
+    fn polish_finishes_late_interior_point_iterates() {
+        let (mut tried, mut finished) = (0u32, 0u32);
+        for (name, steps, n_obs, every) in [
+            ("ball_plate_t2.toml", 40, 0, 4),
+            ("uav_cluttered.toml", 12, 8, 4),
+        ] {
+            for qp in record_qps(&scenario(name), steps, n_obs, every) {
+                let oc = qp.objective(clarabel_optimum(&qp).solution());
+                let mut full = StructuredQp::new(&qp, StructuredOptions::default()).unwrap();
+                let r = full.solve(None);
+                assert_eq!(r.status, QpStatus::Solved, "{name}");
+                for early in 1..=4u32 {
+                    let Some(k) = r.iterations.checked_sub(early).filter(|k| *k > 0) else {
+                        continue;
+                    };
+                    let mut st = StructuredQp::new(
+                        &qp,
+                        StructuredOptions {
+                            max_iter: k,
+                            ..StructuredOptions::default()
+                        },
+                    )
+                    .unwrap();
+                    if st.solve(None).status != QpStatus::MaxIterations {
+                        continue;
+                    }
+                    tried += 1;
+                    let (ok, _) = st.active_set_polish(None);
+                    if !ok {
+                        continue;
+                    }
+                    finished += 1;
+                    let z: Vec<f64> = st.z.iter().zip(&st.dsc).map(|(z, d)| z * d).collect();
+                    let os = qp.objective(&z);
+                    let rel = (os - oc).abs() / oc.abs().max(1.0);
+                    assert!(rel <= 1e-6, "{name}, {early} early: {os} vs {oc} ({rel:e})");
+                    let viol = qp.violation(&z);
+                    assert!(viol <= 1e-8, "{name}, {early} early: violation {viol:e}");
+                }
+            }
+        }
+        eprintln!("polish: {finished} of {tried} stopped iterates finished");
+        assert!(
+            tried >= 20 && 2 * finished >= tried,
+            "{finished} of {tried}"
         );
     }
 
