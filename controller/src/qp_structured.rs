@@ -126,10 +126,10 @@
 //! obstacle window step of the replayed flight). Measured together with the
 //! stall exit (replays without deadlines; code `b6c51ae` → this): the UAV
 //! flight's 14 failed starts and its cold first step 185 → 139 interior-point
-//! iterations, obstacle window 1097 → 992 M instructions (−9.5 %); ball-on-plate
-//! t1 6.46 → 5.66 factorisations per step, 128.2 → 112.3 M instructions
-//! (−12.4 %); first 1500 steps of an N = 150 flight 8.67 → 7.75 factorisations
-//! per step (−11 %).
+//! iterations, obstacle window 1096.4 → 992.0 M instructions (−9.5 %);
+//! ball-on-plate t1 6.46 → 5.66 factorisations per step, 127.5 → 111.7 M
+//! instructions (−12.4 %); first 1500 steps of an N = 150 flight 8.67 → 7.75
+//! factorisations per step (−11 %).
 //!
 //! **Reusing the last factorisation.** The start's matrix depends only on the
 //! data and the guess: the weights are the constants 1e8 and 1e-8, not the
@@ -418,7 +418,8 @@ const WARM_MU_MIN: f64 = 1e-8;
 /// crawl re-centring. Measured (interior-point iterations after the failed starts
 /// of the replayed UAV flight, 14 QPs, plus its cold first step; factorisations per
 /// step of the replayed ball-on-plate t1 and of the first 1500 steps of a replayed
-/// N = 150 flight, all without deadlines): 2e-4: 185, 6.46, 8.67; 2e-3: 155, 6.08;
+/// N = 150 flight, all without deadlines, before the stall exit [`AS_STALL`]):
+/// 2e-4: 185, 6.46, 8.67; 2e-3: 155, 6.08;
 /// 2e-2: 157, 5.70; 5e-2: 150, 5.59; **0.1: 139, 5.66, 7.87**; 0.5: 136, 5.93; 1:
 /// 136, 6.10.
 const WARM_MU_RESIDUAL_AS: f64 = 0.1;
@@ -445,9 +446,11 @@ const EARLY_FLIP_TOL: f64 = 10.0;
 /// all hold (more active rows than the QP can meet, or dependent ones: the
 /// penalised iteration then only finds their least-squares compromise), and
 /// hands over to the interior-point method at once instead of after
-/// [`AS_SOLVES`] solves. On a replayed N = 150 take-off 77 of 150 failed starts
-/// ended that way after one factorisation, their primal residual stuck at
-/// 1e-6…0.09; the exit changes no QP of the N = 50 flight.
+/// [`AS_SOLVES`] solves. In a 300-step N = 150 take-off, 77 of 150 failed starts
+/// failed at their first factorisation that way, the primal residual stuck at
+/// 1e-6…0.09 (with the exit: 7.87 → 7.75 factorisations per step over the first
+/// 1500 steps of the N = 150 flight); the replayed N = 50 flight's starts finish
+/// the same QPs with it.
 const AS_STALL: f64 = 0.1;
 /// Ruiz equilibration passes.
 const RUIZ_ITERS: usize = 4;
