@@ -68,6 +68,18 @@
 //!    inactive row violated by more than tol (row-relative) joins. Then
 //!    refactorise, at most 8 factorisations in all.
 //!
+//!    **Weakly active rows.** A row of a certified guess whose multiplier came
+//!    out within the threshold below zero ends with λ_i = s_i = 0, so the next
+//!    start's {λ_i > s_i} would drop it, and the next QP, moved a little, then
+//!    violates it and takes it back at the cost of a factorisation. So after a
+//!    certified active-set solve (or polish) the next guess keeps that guess's
+//!    rows whole (test `certified_guess_keeps_weakly_active_rows`). The
+//!    ball-on-plate at rest did this at every step: its keep-in rows lay on the
+//!    plate's edge with λ ≈ 0. Replays without deadlines, `c717297` → this:
+//!    ball-on-plate t1 5.66 → 4.74 factorisations per step (2 → 1 at rest),
+//!    111.7 → 102.2 M instructions; UAV obstacle window 992.1 → 994.3 M;
+//!    N = 150 take-off (1500 steps) 7.75 → 7.74 factorisations per step.
+//!
 //!    **Early flips.** The signs are read as soon as the point comes within ten
 //!    times the interior-point method's own tolerance (relative residuals
 //!    ≤ 10·tol), usually after the first step, not only once it has settled: a
@@ -1343,6 +1355,11 @@ pub struct StructuredQp {
     /// The guess of the factorisation in `ldl` (meaningful while
     /// `as_fact_valid`).
     as_fact_act: Vec<bool>,
+    /// Whether the last solve ended on a guess of the active-set start (or of
+    /// the polish) that passed the convergence test: `as_fact_act` then holds
+    /// it, and the next active-set start begins from it whole (see
+    /// "Active-set start" in the module docs, weakly active rows).
+    guess_certified: bool,
     /// While `as_fact_valid`: `Some(k)` when rows inside the guess `as_fact_act`
     /// moved in place since that factorisation, all of them entering the first k
     /// stage blocks only (their `row_redo`), so the Riccati factorisation of
@@ -2115,6 +2132,7 @@ impl StructuredQp {
             act: vec![false; mi],
             as_fact_valid: false,
             as_fact_act: vec![false; mi],
+            guess_certified: false,
             fact_stale: None,
             as_reused: 0,
             res_last: Residuals::default(),
@@ -3201,6 +3219,7 @@ impl QpSolver for StructuredQp {
         self.reset_solve_state();
         let warm = self.opt.warm_start && self.warm_next && self.has_point;
         let mut as_ok = false;
+        let mut polished = false;
         let mut iters = 0u32;
         if warm && self.opt.active_set && self.mi > 0 {
             let (ok, facts) = self.active_set_solve(deadline);
@@ -3306,6 +3325,7 @@ impl QpSolver for StructuredQp {
                         self.polish_facts += u64::from(facts);
                         if ok {
                             self.polish_solved += 1;
+                            polished = true;
                             status = QpStatus::Solved;
                             break;
                         }
@@ -3455,6 +3475,7 @@ impl QpSolver for StructuredQp {
             self.lam.copy_from_slice(&self.best_l);
             self.s.copy_from_slice(&self.best_s);
         }
+        self.guess_certified = as_ok || polished;
         self.has_point = status.has_iterate() && self.z.iter().all(|v| v.is_finite());
         for j in 0..self.n {
             self.sol[j] = self.dsc[j] * self.best_z[j];
@@ -3530,13 +3551,16 @@ impl StructuredQp {
     }
 
     /// Loads the last solve's end point and guesses its active set,
-    /// 𝒜 = {λ_i > s̃_i}, with λ = 0 off it.
+    /// 𝒜 = {λ_i > s̃_i}, with λ = 0 off it; after a certified active-set
+    /// solve, 𝒜 also keeps that solve's guess whole (weakly active rows).
     fn guess_from_last_point(&mut self) {
         let me = self.me;
         self.load_last_point();
+        let kept = self.guess_certified;
         for i in 0..self.mi {
-            // s̃ = E s of the last point (`ws` holds s̃ / E)
-            let act = self.lam[i] > self.ws[i] * self.esc[me + i];
+            // s̃ = E s of the last point (`ws` holds s̃ / E); a certified guess's
+            // rows stay, weakly active ones (λ = s = 0) included
+            let act = (kept && self.as_fact_act[i]) || self.lam[i] > self.ws[i] * self.esc[me + i];
             self.act[i] = act;
             if !act {
                 self.lam[i] = 0.0;
@@ -4248,6 +4272,76 @@ mod tests {
         );
         assert!(solved * 2 >= total, "{solved} of {total}");
         assert!(corrected > 0);
+    }
+
+    /// A certified guess is kept whole by the next active-set start, weakly
+    /// active rows included (module docs, "Active-set start"). On seeded random
+    /// multistage QPs, an active row i of the optimum is made weakly active by
+    /// q' = q + (1 + 1e-10) λ_i a_i (the optimum stays, with λ_i ≈ 0 and the row still
+    /// tight); the warm solve of that QP is certified on the same guess. Solved
+    /// warm again with the row strictly active (q), the QP takes one
+    /// factorisation: the guess {λ > s} of the weakly active point would have
+    /// dropped the row and needed more whenever λ_i came out 0 (with the rule
+    /// turned off, 42 of the 60 rounds below take 3 to 18, some of them handed
+    /// to the interior-point method). Every solve matches Clarabel.
+    #[test]
+    fn certified_guess_keeps_weakly_active_rows() {
+        let (mut rounds, mut one_fact) = (0u32, 0u32);
+        for seed in 0..60u64 {
+            let (_, qp, mut st) = solved_random_qp(7000, seed);
+            st.warm_start_next(true);
+            if st.solve(None).status != QpStatus::Solved || !st.guess_certified {
+                continue;
+            }
+            // the active row with the largest multiplier
+            let me = qp.n_eq;
+            let Some((i, li)) = (0..st.mi)
+                .filter(|&i| st.as_fact_act[i])
+                .map(|i| (i, st.wl[i]))
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+            else {
+                continue;
+            };
+            if li < 1e-3 {
+                continue;
+            }
+            let mut weak = qp.clone();
+            for j in 0..qp.a.n {
+                for t in qp.a.colptr[j]..qp.a.colptr[j + 1] {
+                    if qp.a.rowval[t] == me + i {
+                        // a hair more than λ_i: the multiplier comes out −1e-10 λ_i,
+                        // inside the flip threshold, and is clamped to 0
+                        weak.q[j] += (1.0 + 1e-10) * li * qp.a.nzval[t];
+                    }
+                }
+            }
+            for (label, data) in [("weak", &weak), ("strict", &qp)] {
+                let cl = clarabel_optimum(data);
+                st.update(data).unwrap();
+                st.warm_start_next(true);
+                let r = st.solve(None);
+                assert_eq!(r.status, QpStatus::Solved, "seed {seed} {label}");
+                let (oc, os) = (data.objective(cl.solution()), data.objective(st.solution()));
+                assert!(
+                    (oc - os).abs() <= 1e-6 * oc.abs().max(1.0),
+                    "seed {seed} {label}: objective {os} vs {oc}"
+                );
+                assert!(data.violation(st.solution()) <= 1e-6, "seed {seed} {label}");
+                if label == "weak" {
+                    assert!(st.guess_certified && st.as_fact_act[i], "seed {seed}");
+                } else {
+                    rounds += 1;
+                    if r.iterations == 1 {
+                        one_fact += 1;
+                    }
+                }
+            }
+        }
+        eprintln!(
+            "weakly active rows: {one_fact} of {rounds} strict re-solves in one factorisation"
+        );
+        assert!(rounds >= 20, "{rounds} rounds");
+        assert_eq!(one_fact, rounds);
     }
 
     /// A change of guess at the same point keeps the residual products current:
