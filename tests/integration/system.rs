@@ -186,11 +186,14 @@ fn uav_realtime_reports_loop_latency() {
 fn setpoint_reaches_running_controller() {
     ensure_binaries();
     let out = temp_out("sys-sp");
-    // A long lockstep run; a new target is sent while it runs.
+    // A long lockstep run; a new target is sent while it runs. Lockstep runs as
+    // fast as the solver: 60 s of simulated time took 0.2 s after the first answer,
+    // less than spawning the `setpoint` process under load (the target was lost
+    // while a build ran beside the tests). 1200 s take about 4 s.
     let sc = scenario_copy(
         "ball_plate_t1",
         &out,
-        &[("duration_s = 15.0", "duration_s = 60.0")],
+        &[("duration_s = 15.0", "duration_s = 1200.0")],
     );
     let prefix = unique("sys-sp");
     let mut child = supervise(&sc, &out, &prefix);
