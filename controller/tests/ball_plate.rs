@@ -20,8 +20,19 @@ struct Run {
 }
 
 fn run(name: &str, disc: Discretization, seconds: f64) -> Run {
+    run_with(name, disc, seconds, |_| {})
+}
+
+/// [`run`] on the scenario as `tweak` leaves it.
+fn run_with(
+    name: &str,
+    disc: Discretization,
+    seconds: f64,
+    tweak: impl FnOnce(&mut common::scenario::Scenario),
+) -> Run {
     let mut s = util::load(name);
     s.controller.discretization = disc;
+    tweak(&mut s);
     let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
     let mut ctl = Controller::from_scenario(&s).expect("design");
     let ts = s.controller.ts;
@@ -78,8 +89,15 @@ fn t1_zoh_converges_and_stays_on_plate() {
         "t1 zoh: final error {:?}, min plate margin {:.4}, y_a {:?}, max sqp {}, slack steps {}",
         r.final_err, r.min_margin, r.y_a, r.max_sqp, r.slack_steps
     );
+    assert_reaches_on_plate(&r, 2e-3);
+}
+
+/// The run ends within `tol` of the target in each output, the ball never left
+/// Y1 ∪ Y2 (samples and substeps), V_N never rose above the candidate's, and no
+/// step was a safe stop.
+fn assert_reaches_on_plate(r: &Run, tol: f64) {
     assert!(
-        r.final_err[0].abs() <= 2e-3 && r.final_err[1].abs() <= 2e-3,
+        r.final_err[0].abs() <= tol && r.final_err[1].abs() <= tol,
         "{:?}",
         r.final_err
     );
@@ -90,6 +108,41 @@ fn t1_zoh_converges_and_stays_on_plate() {
     );
     assert!(r.monotone_ok);
     assert!(r.statuses.iter().all(|s| *s != Status::SafeStop));
+}
+
+/// The terminal invariant set's scenario stays on the plate between the samples
+/// too (the margin is checked at every RK4 substep). With t1's avoidance margin of
+/// 0.15 the freer plan keeps that margin at the samples but cuts the plate's
+/// corner between two of them (measured: margin −6.7e-3 at t = 3.175 s), which is
+/// why the scenario ships with 0.2; this test checks both.
+#[test]
+fn t1_invariant_set_stays_on_plate_between_samples() {
+    let cache = |s: &mut common::scenario::Scenario| {
+        s.controller.invariant_set.cache_dir =
+            std::env::temp_dir().join(format!("inv-bp-{}", std::process::id()));
+    };
+    let r = run_with(
+        "ball_plate_t1_invariant.toml",
+        Discretization::Zoh,
+        15.0,
+        cache,
+    );
+    eprintln!(
+        "t1 invariant set: final error {:?}, min plate margin {:.4}, max sqp {}",
+        r.final_err, r.min_margin, r.max_sqp
+    );
+    assert_reaches_on_plate(&r, 1e-2);
+    let tight = run_with(
+        "ball_plate_t1_invariant.toml",
+        Discretization::Zoh,
+        15.0,
+        |s| {
+            cache(s);
+            s.controller.avoidance.margin = 0.15;
+        },
+    );
+    eprintln!("with margin 0.15: min plate margin {:.4}", tight.min_margin);
+    assert!(tight.min_margin < 0.0, "margin {}", tight.min_margin);
 }
 
 /// g2 of the paper with the safety level γ = 0.15: y'E2y − 1 + 0.15.
