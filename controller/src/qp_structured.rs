@@ -4290,8 +4290,9 @@ mod tests {
     /// warm again with the row strictly active (q), the QP takes one
     /// factorisation: the guess {λ > s} of the weakly active point would have
     /// dropped the row and needed more whenever λ_i came out 0 (with the rule
-    /// turned off, 42 of the 60 rounds below take 3 to 18, some of them handed
-    /// to the interior-point method). Every solve matches Clarabel.
+    /// turned off, 42 of the 60 rounds below take more: 5 finish in the
+    /// active-set start after 3 to 7 factorisations, 37 go on to the
+    /// interior-point method, 9 to 24 in all). Every solve matches Clarabel.
     #[test]
     fn certified_guess_keeps_weakly_active_rows() {
         let (mut rounds, mut one_fact) = (0u32, 0u32);
