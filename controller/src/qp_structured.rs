@@ -439,15 +439,15 @@ const WARM_MU_RESIDUAL_AS: f64 = 0.1;
 /// enforced by this penalty and the multiplier iteration), and of a row guessed
 /// inactive (λ = 0; the small weight only keeps the pivots of variables whose
 /// every row is inactive positive, and the iteration removes its bias).
-///
-/// The bias is the first step's dual residual −A_offᵀ W_off A_off dz. At 1e-8 it
-/// was ~4e-9 after the large first steps of the ball-on-plate, above the settle
-/// threshold (`AS_SETTLE_DRES`·tol·dscale ≈ 1e-9), so those QPs took a second
-/// solve. Measured (replays without deadlines, 1e-8 → 1e-10, code `4714b5c`):
-/// ball-on-plate t1 102.2 → 93.8 M instructions, 4.74 → 4.44 factorisations per
-/// step; UAV obstacle window 994.3 → 971.0 M; N = 150 take-off 7.74 per step
-/// either way. 1e-12 gave the same counts.
 const AS_W: f64 = 1e8;
+/// See [`AS_W`]. Its bias is the first step's dual residual −A_offᵀ W_off A_off dz.
+/// At 1e-8 it was ~4e-9 after the large first steps of the ball-on-plate, above
+/// the settle threshold (`AS_SETTLE_DRES`·tol·dscale ≈ 1e-9), so those QPs took
+/// a second solve. Measured (replays without deadlines, 1e-8 → 1e-10, code
+/// `4714b5c`): ball-on-plate t1 102.2 → 93.8 M instructions, 4.74 → 4.44
+/// factorisations per step; UAV 300-step take-off 3097.8 → 2847.7 M, obstacle
+/// window 994.3 → 971.0 M; N = 150 take-off 7.74 per step either way. 1e-12 gave
+/// the same counts; AS_W at 1e7 or 1e9 instead of 1e8 was worse.
 const AS_W_OFF: f64 = 1e-10;
 /// Active-set start: factorisations (active-set changes + 1) before the
 /// interior-point method takes over, and multiplier iterations per factorisation.

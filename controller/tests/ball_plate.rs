@@ -117,9 +117,9 @@ fn assert_reaches_on_plate(r: &Run, tol: f64) {
 /// why the scenario ships with 0.2; this test checks both.
 #[test]
 fn t1_invariant_set_stays_on_plate_between_samples() {
+    let dir = std::env::temp_dir().join(format!("inv-bp-{}", std::process::id()));
     let cache = |s: &mut common::scenario::Scenario| {
-        s.controller.invariant_set.cache_dir =
-            std::env::temp_dir().join(format!("inv-bp-{}", std::process::id()));
+        s.controller.invariant_set.cache_dir = dir.clone();
     };
     let r = run_with(
         "ball_plate_t1_invariant.toml",
@@ -142,6 +142,7 @@ fn t1_invariant_set_stays_on_plate_between_samples() {
         },
     );
     eprintln!("with margin 0.15: min plate margin {:.4}", tight.min_margin);
+    let _ = std::fs::remove_dir_all(&dir);
     assert!(tight.min_margin < 0.0, "margin {}", tight.min_margin);
 }
 
