@@ -186,13 +186,14 @@ fn main() -> anyhow::Result<()> {
     );
     let c = ctl.solver_counters();
     println!(
-        "[replay] solver: active-set start finished {} QPs ({} started from the last factorisation, {} factorisations handed on), {} stalls polished, {} in-place updates, {} Riccati fallbacks",
+        "[replay] solver: active-set start finished {} QPs ({} started from the last factorisation, {} factorisations handed on), {} stalls polished, {} in-place updates, {} Riccati fallbacks, {} bounded at the start",
         c.active_set_solved,
         c.factorisations_reused,
         c.active_set_wasted,
         c.stalls_polished,
         c.in_place_updates,
-        c.riccati_fallbacks
+        c.riccati_fallbacks,
+        c.bounded_at_start
     );
     let mut it: Vec<u32> = steps.iter().map(|s| s.3).collect();
     it.sort_unstable();

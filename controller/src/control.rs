@@ -541,6 +541,8 @@ impl Controller {
         let mut converged = false;
         let mut last_qp = None;
         let mut qp_time = Duration::ZERO;
+        // the last QP's solution became the current plan (a full step)
+        let mut full_step = false;
         self.pb.set_x0(&self.dx0);
         while sqp_iters < self.max_sqp {
             let now = Instant::now();
@@ -558,8 +560,10 @@ impl Controller {
             // A QP that cannot lower V_N by half the tolerance need not be solved:
             // the current plan is then converged (the usual end of a confirming QP).
             let v = v_cur.total();
-            self.solver
-                .stop_at_value_bound(v - NO_DESCENT_SHARE * self.decrease_tol(v));
+            self.solver.stop_at_value_bound(
+                v - NO_DESCENT_SHARE * self.decrease_tol(v),
+                sqp_iters > 0 && full_step,
+            );
             let tq = Instant::now();
             let res = self.solver.solve(Some(qp_deadline));
             let dt = tq.elapsed();
@@ -605,6 +609,7 @@ impl Controller {
             }
             match accepted {
                 Some(v) => {
+                    full_step = alpha == 1.0;
                     let dec = v_cur.total() - v.total();
                     std::mem::swap(&mut self.cur, &mut self.trial);
                     let small = dec <= self.decrease_tol(v_cur.total());

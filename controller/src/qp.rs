@@ -307,7 +307,12 @@ pub trait QpSolver: Send {
     /// know that the QP cannot improve its current point by more than a
     /// tolerance. Backends that cannot tell early (Clarabel 0.11) ignore it and
     /// solve to their tolerance.
-    fn stop_at_value_bound(&mut self, _floor: f64) {}
+    ///
+    /// `confirming` tells that the QP is the last one re-linearised at its own
+    /// solution (an SQP iteration after a full step), so that the last solve's
+    /// end point is likely to prove the bound by itself: a warm-starting backend
+    /// may then test it there before any factorisation.
+    fn stop_at_value_bound(&mut self, _floor: f64, _confirming: bool) {}
     /// What the backend did since construction (diagnostics); all zero for a
     /// backend that does not count.
     fn counters(&self) -> SolverCounters {
@@ -332,6 +337,9 @@ pub struct SolverCounters {
     pub in_place_updates: u64,
     /// Iterations whose Riccati factorisation fell back to the generic one.
     pub riccati_fallbacks: u64,
+    /// Solves ended with [`QpStatus::NoDescent`] by the warm start's own value
+    /// bound, before any factorisation.
+    pub bounded_at_start: u64,
 }
 
 /// Settings of the Clarabel backend.

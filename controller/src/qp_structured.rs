@@ -275,6 +275,25 @@
 //!   of them; no QP that stopped at a floor 0.5·`sqp_tol`·V_N below V_N would
 //!   have decreased V_N by more than `sqp_tol`·V_N, for `sqp_tol` from 1e-4
 //!   down to 1e-7 (4737 confirming QPs; ball-on-plate and N = 150 likewise).
+//!
+//!   When the caller marks the QP as confirming (the SQP's iteration after a
+//!   full step, re-linearised at the last QP's own solution), the same test runs
+//!   first at the last solve's end point, before any factorisation
+//!   (`StructuredQp::last_point_bounds_value`), with s = max(b_I − A_I z, 0).
+//!   Its costs are ordered so that a failing test costs little: an estimate of
+//!   the new dual residual from the entries the in-place update moved,
+//!   max |ΔA_ij λ_i| (`moved_dual`; exact to the printed digits on the
+//!   replays), then A z and the primal residual (that A z is handed on to the
+//!   active-set start), then the products P z and Aᵀ(y, λ). This removed the
+//!   confirming QP's factorisation wherever the re-linearisation moved no row
+//!   with a multiplier: 2726 of the replayed UAV flight's QPs (13 037 → 10 244
+//!   factorisations), the ball-on-plate's third SQP iterations along the plate's
+//!   edge (16 QPs, 4.44 → 4.10 factorisations per step), 346 of the N = 150
+//!   run's. Each of those 3065 QPs, solved on to the end instead, had its
+//!   optimum within 4.2e-7·V_N of V_N (the floor allows 0.5·`sqp_tol` = 5e-5).
+//!   The UAV take-off's confirming QPs fail the estimate (2e-4 against 1e-5:
+//!   the re-linearised rows carry multipliers) at no cost. Test
+//!   `value_bound_at_the_last_point_stops_only_below_the_optimum`.
 //! * Primal infeasibility: a Farkas certificate (y, λ ≥ 0) with bᵀ(y, λ) < 0
 //!   and ‖Aᵀ(y, λ)‖∞ ≤ 1e-7·|bᵀ(y, λ)|; dual infeasibility: a direction with
 //!   P dz, A_E dz ≈ 0, A_I dz ≤ 0 and qᵀdz < 0. Both are reported as
@@ -1377,6 +1396,20 @@ pub struct StructuredQp {
     /// Active-set starts (since construction) that began from the factorisation
     /// of the previous solve instead of a new one (diagnostics).
     pub as_reused: u64,
+    /// Solves that the last point's value bound ended before any factorisation
+    /// (see [`StructuredQp::last_point_bounds_value`]; diagnostics).
+    pub warm_bounds: u64,
+    /// The next solve's value floor may be tested at the last point first
+    /// ([`QpSolver::stop_at_value_bound`]'s `confirming`).
+    floor_at_start: bool,
+    /// Largest |ΔA_ij λ_i| over the entries that the last in-place update moved,
+    /// at the last point, in the scaling but for the cost scale c (0 after a
+    /// full update): a lower estimate of how far that update moved the last
+    /// point's dual residual.
+    moved_dual: f64,
+    /// `az` holds A z of the last point, as `last_point_bounds_value` left it for
+    /// the active-set start (which then skips that product).
+    az_of_last_point: bool,
     /// The residuals of the last active-set solution, valid while `res_carry`:
     /// no residual evaluation and no rescaling since (see
     /// [`StructuredQp::residuals_carried`]).
@@ -2143,6 +2176,10 @@ impl StructuredQp {
             guess_certified: false,
             fact_stale: None,
             as_reused: 0,
+            warm_bounds: 0,
+            floor_at_start: false,
+            moved_dual: 0.0,
+            az_of_last_point: false,
             res_last: Residuals::default(),
             res_carry: false,
             polish_solved: 0,
@@ -2312,6 +2349,9 @@ impl StructuredQp {
                     self.as_fact_valid = false;
                 }
             }
+            // the last point's dual residual moves by (ΔA)ᵀλ (scaled, but for c)
+            let dl = ((a_new[t] - self.a_orig[t]) * self.dsc[j] * self.wl[r - self.me]).abs();
+            self.moved_dual = self.moved_dual.max(dl);
             self.a_orig[t] = a_new[t];
             let v = self.a_orig[t] * self.esc[r] * self.dsc[j];
             self.a_nzval[t] = v;
@@ -2901,10 +2941,75 @@ impl StructuredQp {
         }
     }
 
+    /// Whether the last solve's end point, against the new data, already proves
+    /// the value bound `floor` (scaled objective, without its constant): the
+    /// corrected dual objective d̃ (module docs, "Value bound") at (z, y, λ) of
+    /// the last point, with s = max(b_I − A_I z, 0) and violated elastic rows'
+    /// slacks raised, under the same residual limits as in the interior-point
+    /// method. The primal residual is tested first, from A z alone; that A z is
+    /// handed to the active-set start (`az_of_last_point`) when z was not moved.
+    /// Leaves (z, y, λ, s) overwritten; every path of `solve` reloads them.
+    fn last_point_bounds_value(&mut self, floor: f64) -> bool {
+        // The dual residual, first estimated from the moved entries alone
+        // (`moved_dual`; the last point's own is at the tolerance) against the
+        // lower end 1 + ‖q‖∞ of its scale: a re-linearised row with a multiplier
+        // (the UAV's confirming QPs: 2e-4 against 1e-5) fails the test anyway,
+        // and the products below cost as much as a residual evaluation.
+        if !floor.is_finite() || self.csc * self.moved_dual > BOUND_DRES * (1.0 + inf_norm(&self.q))
+        {
+            return false;
+        }
+        let me = self.me;
+        self.load_last_point();
+        let mut az = std::mem::take(&mut self.az);
+        self.a_mul(&self.z, &mut az);
+        let moved = self.raise_elastic_slacks(&mut az);
+        for i in 0..self.mi {
+            self.s[i] = (self.b[me + i] - az[me + i]).max(0.0);
+        }
+        self.az = az;
+        self.az_of_last_point = !moved;
+        let (_, prel) = self.primal_residuals();
+        if prel.is_nan() || prel > BOUND_PRES {
+            return false;
+        }
+        self.az_ok = true;
+        let r = self.residuals();
+        self.az_ok = false;
+        r.dres.is_finite()
+            && r.dobj.is_finite()
+            && r.dres <= BOUND_DRES * r.dscale
+            && r.dobj >= floor
+    }
+
+    /// Raises the elastic slack of every row that z violates (A z in `az`) until
+    /// the row holds, and brings `az` up to date; returns whether z moved.
+    fn raise_elastic_slacks(&mut self, az: &mut [f64]) -> bool {
+        let me = self.me;
+        let mut moved = false;
+        for i in 0..self.mi {
+            let t = self.elastic[i];
+            if t == u32::MAX {
+                continue;
+            }
+            let v = az[me + i] - self.b[me + i];
+            let a = self.a_nzval[t as usize];
+            if v > 0.0 && a < 0.0 {
+                self.z[self.a_col[t as usize] as usize] += v / -a;
+                moved = true;
+            }
+        }
+        if moved {
+            self.a_mul(&self.z, az);
+        }
+        moved
+    }
+
     /// The per-solve state of the factorisation path, the refinement and A z, as
     /// a solve starts (and as the interior-point method starts after a failed
     /// active-set start).
     fn reset_solve_state(&mut self) {
+        self.az_of_last_point = false;
         self.ric_off = false;
         self.ir_floor = false;
         self.ir_stalls = 0;
@@ -2945,22 +3050,7 @@ impl StructuredQp {
         // slack until the row holds. Without this the first iterations crawl with
         // tiny steps (a replayed UAV flight: p99 11.8 → 6.5 ms, 4.0 → 3.5 IPM
         // iterations per step).
-        let mut moved = false;
-        for i in 0..self.mi {
-            let t = self.elastic[i];
-            if t == u32::MAX {
-                continue;
-            }
-            let v = az[me + i] - self.b[me + i];
-            let a = self.a_nzval[t as usize];
-            if v > 0.0 && a < 0.0 {
-                self.z[self.a_col[t as usize] as usize] += v / -a;
-                moved = true;
-            }
-        }
-        if moved {
-            self.a_mul(&self.z, &mut az);
-        }
+        self.raise_elastic_slacks(&mut az);
         // The new data's primal residual at the old point (row-relative; an
         // inequality counts only when violated) raises the floor: a QP that moved
         // far from the old solution (the UAV's take-off) needs a wider
@@ -3211,6 +3301,7 @@ impl QpSolver for StructuredQp {
         }
         self.c_orig = finite_or_zero(data.obj_offset);
         self.b_orig.copy_from_slice(&data.b);
+        self.moved_dual = 0.0;
         if self.update_in_place(data) {
             self.in_place_updates += 1;
         } else {
@@ -3229,6 +3320,20 @@ impl QpSolver for StructuredQp {
         let mut as_ok = false;
         let mut polished = false;
         let mut iters = 0u32;
+        if warm
+            && std::mem::take(&mut self.floor_at_start)
+            && let Some(f) = self.value_floor
+            && self.last_point_bounds_value(self.csc * (f - self.c_orig))
+        {
+            self.value_floor = None;
+            self.warm_next = false;
+            self.warm_bounds += 1;
+            tracing::trace!("structured QP: the last point bounds the value");
+            return QpOutcome {
+                status: QpStatus::NoDescent,
+                iterations: 0,
+            };
+        }
         if warm && self.opt.active_set && self.mi > 0 {
             let (ok, facts) = self.active_set_solve(deadline);
             as_ok = ok;
@@ -3242,6 +3347,7 @@ impl QpSolver for StructuredQp {
                 self.warm_point(true);
             }
         } else if warm {
+            self.az_of_last_point = false;
             self.warm_point(false);
         } else {
             self.initial_point();
@@ -3527,11 +3633,13 @@ impl QpSolver for StructuredQp {
             stalls_polished: self.polish_solved,
             in_place_updates: self.in_place_updates,
             riccati_fallbacks: self.ldl.ric_fallbacks,
+            bounded_at_start: self.warm_bounds,
         }
     }
 
-    fn stop_at_value_bound(&mut self, floor: f64) {
+    fn stop_at_value_bound(&mut self, floor: f64, confirming: bool) {
         self.value_floor = Some(floor);
+        self.floor_at_start = confirming;
     }
 }
 
@@ -3605,7 +3713,12 @@ impl StructuredQp {
     /// the guess in `act` (with λ = 0 off it) at the point (z, y, λ).
     fn active_set_run(&mut self, deadline: Option<Instant>) -> (bool, u32) {
         let (me, mi, tol) = (self.me, self.mi, self.opt.tol);
-        self.fresh_az();
+        if std::mem::take(&mut self.az_of_last_point) {
+            // the value-bound test's A z, at the same z (see `last_point_bounds_value`)
+            self.az_ok = true;
+        } else {
+            self.fresh_az();
+        }
         self.rc.fill(0.0);
         self.sinv.fill(0.0);
         let mut facts = 0u32;
@@ -5049,7 +5162,7 @@ mod tests {
             assert_eq!(full.status, QpStatus::Solved);
             for rel in [1e-3, 1e-5, -1e-8, -1e-6, -1e-4, -1e-2] {
                 st.update(&qp).unwrap();
-                st.stop_at_value_bound(pstar - rel * scale);
+                st.stop_at_value_bound(pstar - rel * scale, false);
                 let r = st.solve(None);
                 total += 1;
                 if r.status == QpStatus::NoDescent {
@@ -5066,6 +5179,81 @@ mod tests {
             "value bound: {early} of {total} solves stopped early, {saved} iterations saved; highest floor that stopped: p* + {worst_above:e}·(1 + |p*|)"
         );
         assert!(early > 0);
+    }
+
+    /// The value bound tested at the last point before any factorisation
+    /// (`confirming`, [`StructuredQp::last_point_bounds_value`]), on seeded random
+    /// multistage QPs after a warm solve whose inequality entries then move by
+    /// 1e-7 … 1e-3 relative (a re-linearisation): against the new optimum p* of
+    /// Clarabel at 1e-10, a floor above p* must never stop the solve, one below
+    /// it may, and some must stop there with no factorisation at all.
+    #[test]
+    fn value_bound_at_the_last_point_stops_only_below_the_optimum() {
+        use rand::Rng;
+        let (mut at_start, mut total) = (0u32, 0u32);
+        let mut worst_above = f64::NEG_INFINITY;
+        for seed in 0..120u64 {
+            let (mut rng, mut qp, mut st) = solved_random_qp(7000, seed);
+            let ineq: Vec<usize> = (0..qp.a.nzval.len())
+                .filter(|&t| qp.a.rowval[t] >= qp.n_eq)
+                .collect();
+            for delta in [1e-7, 1e-5, 1e-3] {
+                let keep = qp.a.nzval.clone();
+                for _ in 0..3 {
+                    let t = ineq[rng.gen_range(0..ineq.len())];
+                    qp.a.nzval[t] *= 1.0 + delta;
+                }
+                let mut cl = ClarabelQp::new(
+                    &qp,
+                    ClarabelOptions {
+                        tol: 1e-10,
+                        max_iter: 200,
+                    },
+                )
+                .unwrap();
+                if !cl.solve(None).status.converged() {
+                    // the moved rows made it infeasible: keep the last QP
+                    qp.a.nzval = keep;
+                    continue;
+                }
+                st.update(&qp).unwrap();
+                let pstar = qp.objective(cl.solution()) + qp.obj_offset;
+                let scale = 1.0 + pstar.abs();
+                for rel in [1e-3, 1e-6, -1e-8, -1e-6, -1e-4] {
+                    let mut c = st.clone();
+                    let before = c.warm_bounds;
+                    c.warm_start_next(true);
+                    c.stop_at_value_bound(pstar - rel * scale, true);
+                    let r = c.solve(None);
+                    total += 1;
+                    if r.status == QpStatus::NoDescent {
+                        if c.warm_bounds > before {
+                            worst_above = worst_above.max(-rel);
+                            assert!(
+                                rel > 0.0,
+                                "seed {seed} delta {delta}: stopped at p* + {}",
+                                -rel
+                            );
+                            assert_eq!(r.iterations, 0, "seed {seed}");
+                            at_start += 1;
+                        }
+                    } else {
+                        assert_eq!(r.status, QpStatus::Solved, "seed {seed} rel {rel}");
+                        let os = qp.objective(c.solution()) + qp.obj_offset;
+                        assert!(
+                            (os - pstar).abs() <= 1e-6 * scale,
+                            "seed {seed}: {os} vs {pstar}"
+                        );
+                    }
+                }
+                st.warm_start_next(true);
+                assert!(st.solve(None).status.converged(), "seed {seed}");
+            }
+        }
+        eprintln!(
+            "value bound at the last point: {at_start} of {total} solves stopped there; highest floor that stopped: p* + {worst_above:e}·(1 + |p*|)"
+        );
+        assert!(at_start >= 50, "{at_start}");
     }
 
     fn rng_margin(i: usize) -> f64 {
