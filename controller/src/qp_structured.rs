@@ -1257,6 +1257,10 @@ pub struct StructuredQp {
     chg: Vec<u32>,
     chg_cols: Vec<u32>,
     chg_rows: Vec<u32>,
+    /// Rows that the last in-place update re-equilibrated, with their old E_r.
+    resc_rows: Vec<(u32, f64)>,
+    /// Rows re-equilibrated by in-place updates since construction (diagnostics).
+    pub rows_rescaled: u64,
     mark_col: Vec<bool>,
     mark_row: Vec<bool>,
     ai_pos: Vec<u32>,
@@ -2100,6 +2104,8 @@ impl StructuredQp {
             chg: Vec::with_capacity(data.a.nzval.len()),
             chg_cols: Vec::with_capacity(n),
             chg_rows: Vec::with_capacity(m),
+            resc_rows: Vec::with_capacity(m),
+            rows_rescaled: 0,
             mark_col: vec![false; n],
             mark_row: vec![false; m],
             ai_pos: positions(&ai_nz, data.a.nzval.len()),
@@ -2269,6 +2275,17 @@ impl StructuredQp {
     /// only those entries are rescaled, with their row-wise copies and barrier
     /// pairs; `b` is rescaled whole. Everything else (D, E, c, P, the base
     /// matrix) is then what [`StructuredQp::rescale`] would compute, bit for bit.
+    ///
+    /// A moved row whose norm fails the test is re-equilibrated alone: its E_r
+    /// is set so that the row's norm is again the one of the last full
+    /// equilibration (within the factors' bounds), all its entries are
+    /// rescaled, and the columns it enters must then pass the test. D, c, P and
+    /// the base matrix stay, so only the scaling of those rows differs from what
+    /// a full update would compute. The ball-on-plate's product rows change
+    /// their norms by factors 0.04 to 4 along the plate's edge; each full
+    /// update there cost about 335 k instructions, as much as a whole step at
+    /// rest.
+    ///
     /// Returns `false`, having changed nothing but the marks' scratch, when the
     /// full update must run.
     fn update_in_place(&mut self, data: &QpData) -> bool {
@@ -2311,28 +2328,65 @@ impl StructuredQp {
                 self.chg_rows.push(r as u32);
             }
         }
-        // the test of `scaling_holds`, on the new norms of the touched columns and rows
+        // The test of `scaling_holds`, on the new norms of the touched rows and
+        // columns. A moved row whose norm drifted is first re-equilibrated alone
+        // (its E_r brought back to the norm of the last full equilibration); the
+        // columns it enters are then tested with the new E_r.
         let a_new = &data.a.nzval;
-        let holds = self.chg_cols.iter().all(|&j| {
-            let j = j as usize;
-            let mut v = self.pnorm_d[j];
-            for t in self.a_colptr[j]..self.a_colptr[j + 1] {
-                v = v.max((a_new[t] * self.esc[self.a_rowval[t] as usize] * self.dsc[j]).abs());
-            }
-            norm_holds(v, self.ref_d[j])
-        }) && self.chg_rows.iter().all(|&r| {
+        self.resc_rows.clear();
+        let mut holds = true;
+        for &r in &self.chg_rows {
             let r = r as usize;
             let mut v = 0.0f64;
             for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
                 let (t, j) = (self.ar_nz[e] as usize, self.ar_col[e] as usize);
                 v = v.max((a_new[t] * self.esc[r] * self.dsc[j]).abs());
             }
-            norm_holds(v, self.ref_e[r])
-        });
+            if norm_holds(v, self.ref_e[r]) {
+                continue;
+            }
+            let e_new = self.esc[r] * self.ref_e[r] / v;
+            if !(v > 0.0 && e_new.is_finite() && (SCALE_MIN..=SCALE_MAX).contains(&e_new)) {
+                holds = false;
+                break;
+            }
+            self.resc_rows.push((r as u32, self.esc[r]));
+            self.esc[r] = e_new;
+            for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
+                let j = self.ar_col[e] as usize;
+                if !self.mark_col[j] {
+                    self.mark_col[j] = true;
+                    self.chg_cols.push(j as u32);
+                }
+            }
+        }
+        holds = holds
+            && self.chg_cols.iter().all(|&j| {
+                let j = j as usize;
+                let mut v = self.pnorm_d[j];
+                for t in self.a_colptr[j]..self.a_colptr[j + 1] {
+                    v = v.max((a_new[t] * self.esc[self.a_rowval[t] as usize] * self.dsc[j]).abs());
+                }
+                norm_holds(v, self.ref_d[j])
+            });
         self.clear_marks();
         if !holds {
+            for &(r, e) in &self.resc_rows {
+                self.esc[r as usize] = e;
+            }
             return false;
         }
+        // the other entries of the re-equilibrated rows are rescaled below too
+        for &(r, _) in &self.resc_rows {
+            let r = r as usize;
+            for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
+                let t = self.ar_nz[e];
+                if a_new[t as usize].to_bits() == self.a_orig[t as usize].to_bits() {
+                    self.chg.push(t);
+                }
+            }
+        }
+        self.rows_rescaled += self.resc_rows.len() as u64;
         for &t in &self.chg {
             let t = t as usize;
             let (j, r) = (self.a_col[t] as usize, self.a_rowval[t] as usize);
@@ -4682,9 +4736,10 @@ mod tests {
         let mut checked = 0;
         for qp in &qps[1..] {
             let mut full = st.clone();
-            let before = st.in_place_updates;
+            let (before, rows) = (st.in_place_updates, st.rows_rescaled);
             st.update(qp).unwrap();
-            if st.in_place_updates == before {
+            if st.in_place_updates == before || st.rows_rescaled > rows {
+                // a row re-equilibrated alone: test `in_place_row_equilibration_keeps_the_qp`
                 continue;
             }
             checked += 1;
@@ -4720,6 +4775,75 @@ mod tests {
             "only {checked} of {} updates were in place",
             qps.len() - 1
         );
+    }
+
+    /// The in-place update's re-equilibration of a single row (its norm drifted
+    /// beyond the test of `scaling_holds`), on seeded random multistage QPs: a
+    /// whole inequality row, b_r included, is multiplied by k = 10, 0.1 or 1e3,
+    /// which leaves the QP itself unchanged. The update must stay in place,
+    /// give that row its old scaled entries back (to rounding), keep D and c,
+    /// and the warm solve must match Clarabel on the new data, and the full
+    /// update's solve, to the 1e-6.
+    #[test]
+    fn in_place_row_equilibration_keeps_the_qp() {
+        use rand::Rng;
+        let mut rescaled = 0u32;
+        for seed in 0..60u64 {
+            let (mut rng, mut qp, mut st) = solved_random_qp(9000, seed);
+            if qp.n_ineq() == 0 {
+                continue;
+            }
+            for k in [10.0, 0.1, 1e3] {
+                let r = qp.n_eq + rng.gen_range(0..qp.n_ineq());
+                let ts: Vec<usize> = (0..qp.a.nzval.len())
+                    .filter(|&t| qp.a.rowval[t] == r)
+                    .collect();
+                if ts.is_empty() {
+                    continue;
+                }
+                for &t in &ts {
+                    qp.a.nzval[t] *= k;
+                }
+                qp.b[r] *= k;
+                let old: Vec<f64> = ts.iter().map(|&t| st.a_nzval[t]).collect();
+                let (dsc, csc) = (st.dsc.clone(), st.csc);
+                let (before, rows) = (st.in_place_updates, st.rows_rescaled);
+                let mut full = st.clone();
+                st.update(&qp).unwrap();
+                assert_eq!(st.in_place_updates, before + 1, "seed {seed} k {k}");
+                assert_eq!(st.rows_rescaled, rows + 1, "seed {seed} k {k}");
+                rescaled += 1;
+                assert_eq!(st.dsc, dsc);
+                assert_eq!(st.csc.to_bits(), csc.to_bits());
+                for (&t, o) in ts.iter().zip(&old) {
+                    let v = st.a_nzval[t];
+                    assert!(
+                        (v - o).abs() <= 1e-14 * o.abs().max(1e-300),
+                        "seed {seed}: {v} vs {o}"
+                    );
+                }
+                full.c_orig = finite_or_zero(qp.obj_offset);
+                full.b_orig.copy_from_slice(&qp.b);
+                full.q_orig.copy_from_slice(&qp.q);
+                full.a_orig.copy_from_slice(&qp.a.nzval);
+                full.rescale();
+                st.warm_start_next(true);
+                full.warm_start_next(true);
+                assert!(st.solve(None).status.converged(), "seed {seed} k {k}");
+                assert!(full.solve(None).status.converged(), "seed {seed} k {k}");
+                let cl = clarabel_optimum(&qp);
+                let oc = qp.objective(cl.solution());
+                for (name, z) in [("in place", st.solution()), ("full", full.solution())] {
+                    let os = qp.objective(z);
+                    assert!(
+                        (oc - os).abs() <= 1e-6 * oc.abs().max(1.0),
+                        "seed {seed} k {k} {name}: {os} vs clarabel {oc}"
+                    );
+                    assert!(qp.violation(z) <= 1e-6, "seed {seed} k {k} {name}");
+                }
+            }
+        }
+        assert!(rescaled >= 100, "{rescaled}");
     }
 
     /// The branch-free P z (off-diagonals, then the diagonal) is the general

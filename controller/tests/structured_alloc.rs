@@ -49,14 +49,19 @@ fn update_and_solve_do_not_allocate() {
         ctl.step(&x, &[], &s.controller.target, Duration::from_secs(5));
         let qp = ctl.problem().qp.clone();
         let mut st = StructuredQp::new(&qp, StructuredOptions::default()).expect("structure");
-        // every 7th inequality entry of A moved a little (the in-place update) and a
-        // lot (the full re-equilibration)
-        let (mut near, mut far) = (qp.clone(), qp.clone());
+        // every 7th inequality entry of A moved a little (the in-place update), a
+        // lot (the in-place update re-equilibrates those rows), and a lot with q
+        // moved too (the full re-equilibration)
+        let (mut near, mut rows) = (qp.clone(), qp.clone());
         for t in (0..qp.a.nzval.len()).step_by(7) {
             if qp.a.rowval[t] >= qp.n_eq {
                 near.a.nzval[t] *= 1.01;
-                far.a.nzval[t] *= 3.0;
+                rows.a.nzval[t] *= 3.0;
             }
+        }
+        let mut far = rows.clone();
+        for v in far.q.iter_mut() {
+            *v *= 1.5;
         }
         let before = allocs();
         assert!(before > 0, "the counting allocator is live");
@@ -76,8 +81,16 @@ fn update_and_solve_do_not_allocate() {
         assert_eq!(st.in_place_updates, in_place + 1, "{name}: not in place");
         st.warm_start_next(true);
         st.solve(Some(Instant::now() + Duration::from_secs(10)));
+        let rescaled = st.rows_rescaled;
+        st.update(&rows).expect("update");
+        assert_eq!(st.in_place_updates, in_place + 2, "{name}: not in place");
+        assert!(
+            st.rows_rescaled > rescaled,
+            "{name}: no row re-equilibrated"
+        );
+        st.solve(Some(Instant::now() + Duration::from_secs(10)));
         st.update(&far).expect("update");
-        assert_eq!(st.in_place_updates, in_place + 1, "{name}: in place");
+        assert_eq!(st.in_place_updates, in_place + 2, "{name}: in place");
         st.solve(Some(Instant::now() + Duration::from_secs(10)));
         let r = st.solve(Some(Instant::now()));
         assert!(r.status.has_iterate());
