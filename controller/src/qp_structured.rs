@@ -307,10 +307,22 @@
 //! row-wise copies and their barrier pairs are rescaled, bit-identical to the
 //! full update (`StructuredQp::update_in_place`, tested against it).
 //!
+//! A moved row whose own norm left that factor is re-equilibrated alone: its
+//! E_r gives it back the norm of the last full equilibration, all its entries
+//! are rescaled, and the update stays in place if the columns it enters still
+//! pass (test `in_place_row_equilibration_keeps_the_qp`). The ball-on-plate's
+//! product rows change their norms by factors 0.04 to 4 along the plate's edge;
+//! the full Ruiz pass they triggered in 14 of 99 updates cost ~335 k
+//! instructions each, as much as a whole step at rest. Replays without
+//! deadlines: ball-on-plate t1 88.4 → 83.4 M instructions (all 99 updates in
+//! place), UAV take-off 2846.1 → 2800.5 M, hover 773.8 → 760.9 M, obstacle
+//! window 946.2 → 960.6 M (one more update in place there moves the
+//! trajectory: 5.20 → 5.33 factorisations per step).
+//!
 //! # Allocation
 //! Every buffer is allocated in [`StructuredQp::new`]; `update` and `solve`
-//! do not allocate (tested with a counting global allocator, through both
-//! update paths).
+//! do not allocate (tested with a counting global allocator, through the full
+//! update, the in-place update and its row re-equilibration).
 
 use std::time::Instant;
 
@@ -1401,7 +1413,7 @@ pub struct StructuredQp {
     /// of the previous solve instead of a new one (diagnostics).
     pub as_reused: u64,
     /// Solves that the last point's value bound ended before any factorisation
-    /// (see [`StructuredQp::last_point_bounds_value`]; diagnostics).
+    /// (see `StructuredQp::last_point_bounds_value`; diagnostics).
     pub warm_bounds: u64,
     /// The next solve's value floor may be tested at the last point first
     /// ([`QpSolver::stop_at_value_bound`]'s `confirming`).
