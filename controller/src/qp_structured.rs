@@ -3386,8 +3386,9 @@ impl QpSolver for StructuredQp {
         let mut as_ok = false;
         let mut polished = false;
         let mut iters = 0u32;
+        let confirming = std::mem::take(&mut self.floor_at_start);
         if warm
-            && std::mem::take(&mut self.floor_at_start)
+            && confirming
             && let Some(f) = self.value_floor
             && self.last_point_bounds_value(self.csc * (f - self.c_orig))
         {
