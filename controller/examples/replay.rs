@@ -34,6 +34,17 @@ use common::msg::Obstacle;
 use common::scenario::{QpBackend, Scenario};
 use controller::Controller;
 
+/// `println!` that ends the program quietly (like a Unix filter) once stdout is
+/// closed, e.g. when piped into `head`, instead of panicking.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if writeln!(std::io::stdout(), $($t)*).is_err() {
+            return Ok(());
+        }
+    }};
+}
+
 /// The measured state of every sample, by sequence number.
 fn states(path: &Path) -> anyhow::Result<Vec<(u64, Vec<f64>)>> {
     let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
@@ -169,7 +180,7 @@ fn main() -> anyhow::Result<()> {
     let total: f64 = t.iter().sum();
     t.sort_by(f64::total_cmp);
     let q = |p: f64| t[((n as f64 - 1.0) * p).round() as usize];
-    println!(
+    outln!(
         "[replay] {} ({:?} backend), {n} steps: median {:.3} ms  p90 {:.3}  p99 {:.3}  max {:.3} | QPs/step {:.2} (1/2/3 QPs: {}/{}/{})  factorisations/step {:.2} | {:.1} µs per factorisation (whole steps)",
         dir.display(),
         s.controller.solver.qp_backend,
@@ -185,7 +196,7 @@ fn main() -> anyhow::Result<()> {
         1e3 * total / ipm.max(1) as f64
     );
     let c = ctl.solver_counters();
-    println!(
+    outln!(
         "[replay] solver: active-set start finished {} QPs ({} started from the last factorisation, {} factorisations handed on), {} stalls polished, {} in-place updates, {} Riccati fallbacks, {} bounded at the start",
         c.active_set_solved,
         c.factorisations_reused,
@@ -198,7 +209,7 @@ fn main() -> anyhow::Result<()> {
     let mut it: Vec<u32> = steps.iter().map(|s| s.3).collect();
     it.sort_unstable();
     let qi = |p: f64| it[((n as f64 - 1.0) * p).round() as usize];
-    println!(
+    outln!(
         "[replay] factorisations per step: median {}  p90 {}  p99 {}  max {}",
         qi(0.5),
         qi(0.9),
@@ -211,7 +222,7 @@ fn main() -> anyhow::Result<()> {
     {
         steps.sort_by(|a, b| b.0.total_cmp(&a.0));
         for (ms, seq, sqp, ipm, status) in steps.iter().take(k) {
-            println!("  seq {seq}: {ms:.3} ms, {sqp} QPs, {ipm} factorisations, {status:?}");
+            outln!("  seq {seq}: {ms:.3} ms, {sqp} QPs, {ipm} factorisations, {status:?}");
         }
     }
     Ok(())
