@@ -4089,8 +4089,8 @@ mod tests {
         )
     }
 
-    /// Clarabel at 1e-10, solved (asserted converged) on `qp`.
-    fn clarabel_optimum(qp: &QpData) -> ClarabelQp {
+    /// Clarabel at 1e-10 on `qp`, if it converges.
+    fn try_clarabel_optimum(qp: &QpData) -> Option<ClarabelQp> {
         let mut cl = ClarabelQp::new(
             qp,
             ClarabelOptions {
@@ -4099,8 +4099,22 @@ mod tests {
             },
         )
         .unwrap();
-        assert!(cl.solve(None).status.converged());
-        cl
+        cl.solve(None).status.converged().then_some(cl)
+    }
+
+    /// Clarabel at 1e-10, solved (asserted converged) on `qp`.
+    fn clarabel_optimum(qp: &QpData) -> ClarabelQp {
+        try_clarabel_optimum(qp).expect("Clarabel converges")
+    }
+
+    /// The full update of `st` to `qp` (Ruiz equilibration from scratch), for
+    /// comparison with the in-place one on the same state.
+    fn full_update(st: &mut StructuredQp, qp: &QpData) {
+        st.c_orig = finite_or_zero(qp.obj_offset);
+        st.b_orig.copy_from_slice(&qp.b);
+        st.q_orig.copy_from_slice(&qp.q);
+        st.a_orig.copy_from_slice(&qp.a.nzval);
+        st.rescale();
     }
 
     fn check_against_clarabel(qps: &[QpData], label: &str) {
@@ -4757,11 +4771,7 @@ mod tests {
             }
             checked += 1;
             // the full update on the same state
-            full.c_orig = finite_or_zero(qp.obj_offset);
-            full.b_orig.copy_from_slice(&qp.b);
-            full.q_orig.copy_from_slice(&qp.q);
-            full.a_orig.copy_from_slice(&qp.a.nzval);
-            full.rescale();
+            full_update(&mut full, qp);
             assert_eq!(full.dsc, st.dsc);
             assert_eq!(full.esc, st.esc);
             assert_eq!(full.csc.to_bits(), st.csc.to_bits());
@@ -4835,11 +4845,7 @@ mod tests {
                         "seed {seed}: {v} vs {o}"
                     );
                 }
-                full.c_orig = finite_or_zero(qp.obj_offset);
-                full.b_orig.copy_from_slice(&qp.b);
-                full.q_orig.copy_from_slice(&qp.q);
-                full.a_orig.copy_from_slice(&qp.a.nzval);
-                full.rescale();
+                full_update(&mut full, &qp);
                 st.warm_start_next(true);
                 full.warm_start_next(true);
                 assert!(st.solve(None).status.converged(), "seed {seed} k {k}");
@@ -5340,19 +5346,11 @@ mod tests {
                     let t = ineq[rng.gen_range(0..ineq.len())];
                     qp.a.nzval[t] *= 1.0 + delta;
                 }
-                let mut cl = ClarabelQp::new(
-                    &qp,
-                    ClarabelOptions {
-                        tol: 1e-10,
-                        max_iter: 200,
-                    },
-                )
-                .unwrap();
-                if !cl.solve(None).status.converged() {
+                let Some(cl) = try_clarabel_optimum(&qp) else {
                     // the moved rows made it infeasible: keep the last QP
                     qp.a.nzval = keep;
                     continue;
-                }
+                };
                 st.update(&qp).unwrap();
                 let pstar = qp.objective(cl.solution()) + qp.obj_offset;
                 let scale = 1.0 + pstar.abs();
