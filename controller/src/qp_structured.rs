@@ -122,6 +122,9 @@
 //!    λ = max(λ, 0) on 𝒜. This point is returned as [`QpStatus::Solved`] only if it
 //!    passes the interior-point method's own convergence test below. It is then
 //!    exact up to rounding: s∘λ = 0, and its violation is at the rounding level.
+//!    A clamped λ_i is taken out of Aᵀ(y, λ) as in a change of guess, so the
+//!    test's residuals need no new products P z, Aᵀ(y, λ) (ball-on-plate t1
+//!    78.6 → 77.8 M instructions, obstacle window 915.6 → 909.6 M).
 //!
 //! Anything else hands the QP to the interior-point method, from its usual warm
 //! start. The outcome's `iterations` counts the factorisations of both. A
@@ -3909,19 +3912,33 @@ impl StructuredQp {
             }
             // a point of the IPM: s ≥ 0, λ ≥ 0, certified by its own test (the
             // residuals of the multiplier iteration's last point, unless this moved it)
+            // A clamped λ_i leaves Aᵀ(y, λ) as in `flip_signs` (z and P z do not
+            // move, nor A z), so the products of the last evaluation stay current
+            // unless that evaluation carried them over unevaluated.
             let mut clamped = false;
             for i in 0..mi {
                 if self.act[i] {
-                    if self.lam[i] < 0.0 {
+                    let l = self.lam[i];
+                    if l < 0.0 {
                         self.lam[i] = 0.0;
                         clamped = true;
+                        if products_ok {
+                            let r = me + i;
+                            for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
+                                self.aty[self.ar_col[e] as usize] -= self.ar_val[e] * l;
+                            }
+                        }
                     }
                 } else if self.s[i] < 0.0 {
                     self.s[i] = 0.0;
                     clamped = true;
                 }
             }
-            let r = if clamped { self.residuals() } else { last };
+            let r = match (clamped, products_ok) {
+                (false, _) => last,
+                (true, true) => self.residuals_from_products(),
+                (true, false) => self.residuals(),
+            };
             let (gap, gap_rel) = self.gaps(&r);
             let ok = r.pres <= tol && r.dres <= tol * r.dscale && (gap <= tol || gap_rel <= tol);
             if ok {
