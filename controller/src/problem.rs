@@ -146,6 +146,37 @@ struct PointRows {
     slots: Vec<SlotRows>,
 }
 
+/// The nonzeros of one avoidance output's rows of C, D and M_y, in ascending
+/// column order, for [`Problem::point_output`] (fixed at construction, as C and D
+/// are): the avoidance outputs are usually positions, rows of C with one entry.
+#[derive(Debug, Clone)]
+struct OutTerms {
+    /// (j, C\[o, j\]) for the nonzero entries.
+    c: Vec<(usize, f64)>,
+    /// (j, D\[o, j\]) for the nonzero entries.
+    d: Vec<(usize, f64)>,
+    /// (t, M_y\[o, t\]) for the nonzero entries.
+    my: Vec<(usize, f64)>,
+}
+
+impl OutTerms {
+    fn new(d: &Design, o: usize) -> OutTerms {
+        let nz = |m: &nalgebra::DMatrix<f64>| -> Vec<(usize, f64)> {
+            (0..m.ncols())
+                .filter_map(|j| {
+                    let v = m[(o, j)];
+                    (v != 0.0).then_some((j, v))
+                })
+                .collect()
+        };
+        OutTerms {
+            c: nz(&d.c),
+            d: nz(&d.d),
+            my: nz(&d.m_y),
+        }
+    }
+}
+
 /// The formulation: design, regions, QP data and the maps needed to update it.
 #[derive(Debug, Clone)]
 pub struct Problem {
@@ -180,6 +211,8 @@ pub struct Problem {
     /// form), for [`quad_w`] in the cost; fixed at construction, like the QP's P.
     q_diag: Option<Vec<f64>>,
     r_diag: Option<Vec<f64>>,
+    /// The nonzeros of each avoidance output's rows of C, D and M_y.
+    out_terms: Vec<OutTerms>,
 }
 
 /// The diagonal of a square matrix whose off-diagonal entries are all exactly zero.
@@ -694,6 +727,7 @@ impl Problem {
             obj_offset: 0.0,
         };
         let (q_diag, r_diag) = (diagonal_of(&design.q), diagonal_of(&design.r));
+        let out_terms = outputs.iter().map(|&o| OutTerms::new(&design, o)).collect();
         let mut pb = Problem {
             design,
             qp,
@@ -714,6 +748,7 @@ impl Problem {
             scratch_gr: vec![[0.0; 3]; 4],
             q_diag,
             r_diag,
+            out_terms,
         };
         let t = c.target.clone();
         pb.set_target(&t);
@@ -782,31 +817,35 @@ impl Problem {
         }
     }
 
-    /// Absolute avoidance outputs at point p (0..=N stage outputs, N+1 = y_a).
+    /// Absolute avoidance outputs at point p (0..=N stage outputs, N+1 = y_a):
+    /// y_o = y_eq,o + C\[o, :\] x_p + D\[o, :\] u_p (u_N = M_u θ), or
+    /// y_eq,o + M_y\[o, :\] θ at y_a, over the nonzero entries only (in the order
+    /// of a full row, so the sums are those of the dense rows).
     pub fn point_output(&self, plan: &Plan, p: usize, y: &mut [f64; 3]) {
         let d = &self.design;
         let (nx, nu, n) = (d.nx, d.nu, d.horizon);
         *y = [0.0; 3];
-        for (oi, &o) in self.outputs.iter().enumerate() {
+        for ((yo, ot), &o) in y.iter_mut().zip(&self.out_terms).zip(&self.outputs) {
             let mut s = d.y_eq[o];
             if p <= n {
-                for j in 0..nx {
-                    s += d.c[(o, j)] * plan.x[p * nx + j];
+                let xp = &plan.x[p * nx..(p + 1) * nx];
+                for &(j, c) in &ot.c {
+                    s += c * xp[j];
                 }
-                for j in 0..nu {
+                for &(j, dv) in &ot.d {
                     let uj = if p < n {
                         plan.u[p * nu + j]
                     } else {
                         (0..d.ntheta).map(|t| d.m_u[(j, t)] * plan.theta[t]).sum()
                     };
-                    s += d.d[(o, j)] * uj;
+                    s += dv * uj;
                 }
             } else {
-                for t in 0..d.ntheta {
-                    s += d.m_y[(o, t)] * plan.theta[t];
+                for &(t, m) in &ot.my {
+                    s += m * plan.theta[t];
                 }
             }
-            y[oi] = s;
+            *yo = s;
         }
     }
 
@@ -1181,7 +1220,61 @@ impl Problem {
 
 #[cfg(test)]
 mod tests {
-    use super::{diagonal_of, quad, quad_w};
+    use super::{Plan, diagonal_of, quad, quad_w};
+
+    /// `point_output` over the nonzeros of C, D and M_y equals the dense rows'
+    /// sums bit for bit, at every stage, the terminal point (u_N = M_u θ) and
+    /// y_a, on the ball-on-plate and UAV designs with seeded random plans.
+    #[test]
+    fn point_output_equals_the_dense_rows() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        for name in ["ball_plate_t1.toml", "uav_cluttered.toml"] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../scenarios")
+                .join(name);
+            let s = common::scenario::Scenario::load(path).expect("scenario");
+            let ctl = crate::Controller::from_scenario(&s).expect("design");
+            let pb = ctl.problem();
+            let d = &pb.design;
+            let (nx, nu, n) = (d.nx, d.nu, d.horizon);
+            for _ in 0..20 {
+                let mut plan = Plan::zeros(d);
+                for v in plan.x.iter_mut().chain(&mut plan.u).chain(&mut plan.theta) {
+                    *v = rng.gen_range(-3.0..3.0);
+                }
+                for p in 0..n + 2 {
+                    let mut y = [0.0; 3];
+                    pb.point_output(&plan, p, &mut y);
+                    for (oi, &o) in pb.outputs.iter().enumerate() {
+                        let mut want = d.y_eq[o];
+                        if p <= n {
+                            for j in 0..nx {
+                                want += d.c[(o, j)] * plan.x[p * nx + j];
+                            }
+                            for j in 0..nu {
+                                let uj: f64 = if p < n {
+                                    plan.u[p * nu + j]
+                                } else {
+                                    (0..d.ntheta).map(|t| d.m_u[(j, t)] * plan.theta[t]).sum()
+                                };
+                                want += d.d[(o, j)] * uj;
+                            }
+                        } else {
+                            for t in 0..d.ntheta {
+                                want += d.m_y[(o, t)] * plan.theta[t];
+                            }
+                        }
+                        assert_eq!(
+                            y[oi].to_bits(),
+                            want.to_bits(),
+                            "{name} point {p} output {oi}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 
     /// The slice-wise vᵀ M v equals nalgebra's product, for non-symmetric M of
     /// sizes 0 to 12; a size mismatch gives NaN.
