@@ -2890,32 +2890,34 @@ impl StructuredQp {
         let me = self.me;
         let az = &self.az;
         let mut by = 0.0;
-        for ((rp, (a, b)), y) in self.rp[..me]
+        // Row-wise relative primal residual: a row with a large right-hand side (a
+        // far bound, ~1e4 after scaling) must not loosen the test of the dynamics
+        // rows, whose residual the controller's re-simulated plan accumulates.
+        // |v| / den > prel ⇔ |v| > prel·den: divide only on a new maximum.
+        let mut prel = 0.0f64;
+        let mut row = |v: f64, a: f64, b: f64| {
+            let den = 1.0 + b.abs().max(a.abs());
+            if v.abs() > prel * den {
+                prel = prel.max(v.abs() / den);
+            }
+        };
+        for ((rp, (&a, &b)), y) in self.rp[..me]
             .iter_mut()
             .zip(az[..me].iter().zip(&self.b[..me]))
             .zip(&self.y)
         {
             *rp = a - b;
             by += b * y;
+            row(*rp, a, b);
         }
-        for ((rp, (a, b)), (s, l)) in self.rp[me..]
+        for ((rp, (&a, &b)), (s, l)) in self.rp[me..]
             .iter_mut()
             .zip(az[me..].iter().zip(&self.b[me..]))
             .zip(self.s.iter().zip(&self.lam))
         {
             *rp = a + s - b;
             by += b * l;
-        }
-        // Row-wise relative primal residual: a row with a large right-hand side (a
-        // far bound, ~1e4 after scaling) must not loosen the test of the dynamics
-        // rows, whose residual the controller's re-simulated plan accumulates.
-        let mut prel = 0.0f64;
-        for ((v, b), a) in self.rp.iter().zip(&self.b).zip(az) {
-            // |v| / den > prel ⇔ |v| > prel·den: divide only on a new maximum
-            let den = 1.0 + b.abs().max(a.abs());
-            if v.abs() > prel * den {
-                prel = prel.max(v.abs() / den);
-            }
+            row(*rp, a, b);
         }
         (by, prel)
     }
