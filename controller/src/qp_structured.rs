@@ -2893,12 +2893,17 @@ impl StructuredQp {
         // Row-wise relative primal residual: a row with a large right-hand side (a
         // far bound, ~1e4 after scaling) must not loosen the test of the dynamics
         // rows, whose residual the controller's re-simulated plan accumulates.
-        // |v| / den > prel ⇔ |v| > prel·den: divide only on a new maximum.
+        // |v| / den > prel ⇔ |v| > prel·den: divide only on a new maximum; and as
+        // den ≥ 1, a row with |v| ≤ prel (most rows: an inactive one's is 0 in the
+        // active-set start) needs no den at all.
         let mut prel = 0.0f64;
         let mut row = |v: f64, a: f64, b: f64| {
-            let den = 1.0 + b.abs().max(a.abs());
-            if v.abs() > prel * den {
-                prel = prel.max(v.abs() / den);
+            let va = v.abs();
+            if va > prel {
+                let den = 1.0 + b.abs().max(a.abs());
+                if va > prel * den {
+                    prel = prel.max(va / den);
+                }
             }
         };
         for ((rp, (&a, &b)), y) in self.rp[..me]
