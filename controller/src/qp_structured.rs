@@ -1295,6 +1295,8 @@ pub struct StructuredQp {
     a_rowval: Vec<u32>,
     a_nzval: Vec<f64>,
     q: Vec<f64>,
+    /// ‖q‖∞ of the scaled q (set with it, in [`StructuredQp::rescale`]).
+    q_inf: f64,
     b: Vec<f64>,
     // KKT structure
     kpos: Vec<usize>,
@@ -2134,6 +2136,7 @@ impl StructuredQp {
             a_rowval: data.a.rowval.iter().map(|&r| r as u32).collect(),
             a_nzval: data.a.nzval.clone(),
             q: data.q.clone(),
+            q_inf: inf_norm(&data.q),
             b: data.b.clone(),
             kpos,
             ldl,
@@ -2512,6 +2515,7 @@ impl StructuredQp {
             }
             self.q[j] = c * self.q_orig[j] * self.dsc[j];
         }
+        self.q_inf = inf_norm(&self.q);
         for (bi, (&b0, &e)) in self.b.iter_mut().zip(self.b_orig.iter().zip(&self.esc)) {
             *bi = b0 * e;
         }
@@ -2870,14 +2874,15 @@ impl StructuredQp {
             rdz += *rd * z;
         }
         let (by, prel) = self.primal_residuals();
+        let aty_norm = inf_norm(&aty);
         let res = Residuals {
             pres: prel,
             dres: inf_norm(&self.rd),
-            dscale: dual_scale(&self.q, &pz, &aty),
+            dscale: dual_scale(self.q_inf, &pz, aty_norm),
             pobj: 0.5 * zpz + qz,
             dobj: -0.5 * zpz - by + rdz,
             by,
-            aty_norm: inf_norm(&aty),
+            aty_norm,
         };
         self.pz = pz;
         self.aty = aty;
@@ -3031,8 +3036,7 @@ impl StructuredQp {
         // lower end 1 + ‖q‖∞ of its scale: a re-linearised row with a multiplier
         // (the UAV's confirming QPs: 2e-4 against 1e-5) fails the test anyway,
         // and the products below cost as much as a residual evaluation.
-        if !floor.is_finite() || self.csc * self.moved_dual > BOUND_DRES * (1.0 + inf_norm(&self.q))
-        {
+        if !floor.is_finite() || self.csc * self.moved_dual > BOUND_DRES * (1.0 + self.q_inf) {
             return false;
         }
         let me = self.me;
@@ -3189,7 +3193,7 @@ impl StructuredQp {
         for ((p, q), a) in pz.iter().zip(&self.q).zip(&aty) {
             rd = rd.max((p + q + a).abs());
         }
-        let sc = dual_scale(&self.q, &pz, &aty);
+        let sc = dual_scale(self.q_inf, &pz, inf_norm(&aty));
         self.tm = tm;
         self.aty = aty;
         self.pz = pz;
@@ -3309,9 +3313,10 @@ fn finite_or_zero(v: f64) -> f64 {
     if v.is_finite() { v } else { 0.0 }
 }
 
-/// 1 + max(‖q‖∞, ‖P z‖∞, ‖Aᵀ(y, λ)‖∞): what the dual residual is measured against.
-fn dual_scale(q: &[f64], pz: &[f64], aty: &[f64]) -> f64 {
-    1.0 + inf_norm(q).max(inf_norm(pz)).max(inf_norm(aty))
+/// 1 + max(‖q‖∞, ‖P z‖∞, ‖Aᵀ(y, λ)‖∞): what the dual residual is measured against
+/// (from ‖q‖∞ and ‖Aᵀ(y, λ)‖∞, which the caller has at hand).
+fn dual_scale(q_inf: f64, pz: &[f64], aty_inf: f64) -> f64 {
+    1.0 + q_inf.max(inf_norm(pz)).max(aty_inf)
 }
 
 /// For an upper-triangular CSC pattern: the end of each column's off-diagonal
@@ -4025,7 +4030,7 @@ impl StructuredQp {
             return false;
         }
         let nrm = inf_norm(&self.dz);
-        if nrm == 0.0 || -qdz < 1e-6 * nrm * (1.0 + inf_norm(&self.q)) {
+        if nrm == 0.0 || -qdz < 1e-6 * nrm * (1.0 + self.q_inf) {
             return false;
         }
         let eps = 1e-9 * (-qdz);
