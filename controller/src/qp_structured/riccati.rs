@@ -74,7 +74,7 @@
 //! more than they save (whole-flight p99 1.47 → 1.69 ms): there [`sub_matvec`]
 //! runs over the columns of the same dense F', F'ᵀ and [P | Cᵀ], four per pass
 //! (1205 → 1194 M, p99 1.47–1.51 → 1.44–1.45 ms). Their lengths are a stage's
-//! states or its inputs and states (8 / 10 for the ball-on-plate, 12 / 16 for
+//! states or its inputs and states (8 / 12 for the ball-on-plate, 12 / 16 for
 //! the UAV), so a length up to 16 takes a kernel of that fixed length, whose sum
 //! stays in registers and whose loops unroll ([`sub_matvec_n`]): callgrind
 //! without deadlines, ball-on-plate t1 83.4 → 78.6 M instructions (−5.8 %),
@@ -941,7 +941,7 @@ fn sub_matvec(out: &mut [f64], a: &[f64], w: &[f64]) {
     macro_rules! fixed {
         ($($n:literal)*) => {
             match out.len() {
-                $($n => {
+                $($n if a.len() >= $n * w.len() => {
                     if let Ok(o) = <&mut [f64; $n]>::try_from(&mut *out) {
                         return sub_matvec_n::<$n>(o, a, w);
                     }
@@ -961,7 +961,7 @@ fn sub_matvec(out: &mut [f64], a: &[f64], w: &[f64]) {
 }
 
 /// [`sub_matvec`] for N rows: Σ_c w_c A[:, c] is summed in a local [f64; N]
-/// (registers, unrolled) and subtracted once; columns with w_c = 0 are skipped.
+/// (registers, unrolled, without a branch per column) and subtracted once.
 #[inline(always)]
 fn sub_matvec_n<const N: usize>(out: &mut [f64; N], a: &[f64], w: &[f64]) {
     let mut acc = [0.0f64; N];
