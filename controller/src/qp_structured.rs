@@ -126,6 +126,12 @@
 //!    test's residuals need no new products P z, Aᵀ(y, λ) (ball-on-plate t1
 //!    78.6 → 77.8 M instructions, obstacle window 915.6 → 909.6 M).
 //!
+//! The multiplier iteration's right-hand side needs A_Iᵀ W r_i over the rows of
+//! the guess only: an inactive row's r_i is zero up to one rounding and its
+//! weight 1e-10, so the product is a scatter over the guess's entries
+//! (`build_rhs_active_set`; obstacle window 863.7 → 846.7 M, ball-on-plate
+//! 74.8 → 74.4 M, iteration counts unchanged).
+//!
 //! Anything else hands the QP to the interior-point method, from its usual warm
 //! start. The outcome's `iterations` counts the factorisations of both. A
 //! multiplier iteration that stalls (the primal residual shrinks by less than
@@ -2983,6 +2989,39 @@ impl StructuredQp {
         self.tm = tm;
     }
 
+    /// [`StructuredQp::build_rhs`] of the active-set start (r_c = 0): W r_i is
+    /// formed over the rows of the guess only, A_Iᵀ(W r_i) as a scatter over their
+    /// entries. An inactive row's r_i is s + A z − b with s = b − A z, zero up to
+    /// one rounding, and its weight is [`AS_W_OFF`]: its term is ~1e-26 of an
+    /// active row's, so leaving it out changes nothing but rounding, and the
+    /// product costs the guess's entries instead of all of A_I's.
+    fn build_rhs_active_set(&mut self) {
+        let me = self.me;
+        let mut tz = std::mem::take(&mut self.tz);
+        tz[..self.n].fill(0.0);
+        for (i, (&a, (&w, &rp))) in self
+            .act
+            .iter()
+            .zip(self.w.iter().zip(&self.rp[me..]))
+            .enumerate()
+        {
+            if a {
+                let t = w * rp;
+                let r = me + i;
+                for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
+                    tz[self.ar_col[e] as usize] += self.ar_val[e] * t;
+                }
+            }
+        }
+        for ((h, rd), t) in self.rhs_z.iter_mut().zip(&self.rd).zip(&tz) {
+            *h = -rd - t;
+        }
+        for (h, rp) in self.rhs_y.iter_mut().zip(&self.rp[..me]) {
+            *h = -rp;
+        }
+        self.tz = tz;
+    }
+
     /// rhs_z = −r_d − A_Iᵀ(W r_i − r_c ⊘ s), rhs_y = −r_e.
     fn build_rhs(&mut self) {
         let me = self.me;
@@ -3893,7 +3932,7 @@ impl StructuredQp {
                     continue 'guess;
                 }
                 // r_c = 0 (and 1 ⊘ s unused): rhs_z = −r_d − A_Iᵀ W r_i
-                self.build_rhs();
+                self.build_rhs_active_set();
                 self.kkt_solve(false);
                 let mut tm = std::mem::take(&mut self.tm);
                 self.rows_mul(0, &self.dz, &mut tm);
