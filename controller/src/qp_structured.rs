@@ -3006,19 +3006,10 @@ impl StructuredQp {
             .enumerate()
         {
             if a {
-                let t = w * rp;
-                let r = me + i;
-                for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
-                    tz[self.ar_col[e] as usize] += self.ar_val[e] * t;
-                }
+                self.add_row(me + i, w * rp, &mut tz);
             }
         }
-        for ((h, rd), t) in self.rhs_z.iter_mut().zip(&self.rd).zip(&tz) {
-            *h = -rd - t;
-        }
-        for (h, rp) in self.rhs_y.iter_mut().zip(&self.rp[..me]) {
-            *h = -rp;
-        }
+        self.rhs_from(&tz);
         self.tz = tz;
     }
 
@@ -3035,14 +3026,26 @@ impl StructuredQp {
         }
         let mut tz = std::mem::take(&mut self.tz);
         self.ait_mul(&tm[me..], &mut tz);
-        for ((h, rd), t) in self.rhs_z.iter_mut().zip(&self.rd).zip(&tz) {
-            *h = -rd - t;
-        }
-        for (h, rp) in self.rhs_y.iter_mut().zip(&self.rp[..me]) {
-            *h = -rp;
-        }
+        self.rhs_from(&tz);
         self.tm = tm;
         self.tz = tz;
+    }
+
+    /// rhs_z = −r_d − t, rhs_y = −r_e, for t = A_Iᵀ(W r_i − r_c ⊘ s) in `tz`.
+    fn rhs_from(&mut self, tz: &[f64]) {
+        for ((h, rd), t) in self.rhs_z.iter_mut().zip(&self.rd).zip(tz) {
+            *h = -rd - t;
+        }
+        for (h, rp) in self.rhs_y.iter_mut().zip(&self.rp[..self.me]) {
+            *h = -rp;
+        }
+    }
+
+    /// out += c · (row r of A) over that row's entries (the scaled A, by rows).
+    fn add_row(&self, r: usize, c: f64, out: &mut [f64]) {
+        for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
+            out[self.ar_col[e] as usize] += self.ar_val[e] * c;
+        }
     }
 
     /// The end point of the last solve (unscaled `wz`, `wy`, `wl`) in the current
@@ -3974,10 +3977,9 @@ impl StructuredQp {
                         self.lam[i] = 0.0;
                         clamped = true;
                         if products_ok {
-                            let r = me + i;
-                            for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
-                                self.aty[self.ar_col[e] as usize] -= self.ar_val[e] * l;
-                            }
+                            let mut aty = std::mem::take(&mut self.aty);
+                            self.add_row(me + i, -l, &mut aty);
+                            self.aty = aty;
                         }
                     }
                 } else if self.s[i] < 0.0 {
@@ -4013,6 +4015,7 @@ impl StructuredQp {
         let (me, tol) = (self.me, self.opt.tol);
         let lam_thr = tol * dscale;
         let mut changed = false;
+        let mut aty = std::mem::take(&mut self.aty);
         for i in 0..self.mi {
             let r = me + i;
             if self.act[i] {
@@ -4021,15 +4024,14 @@ impl StructuredQp {
                     self.act[i] = false;
                     self.lam[i] = 0.0;
                     changed = true;
-                    for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {
-                        self.aty[self.ar_col[e] as usize] -= self.ar_val[e] * l;
-                    }
+                    self.add_row(r, -l, &mut aty);
                 }
             } else if self.az[r] - self.b[r] > tol * (1.0 + self.b[r].abs()) {
                 self.act[i] = true;
                 changed = true;
             }
         }
+        self.aty = aty;
         changed
     }
 
