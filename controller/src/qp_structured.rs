@@ -110,10 +110,20 @@
 //!    so only blocks 0..=k are factorised anew; the later ones keep theirs, and
 //!    their globals' parts join the global block in the order of a full
 //!    factorisation, so the result is the same to the bit (test
-//!    `partial_refactorisation_equals_full`). The assembly, the leaves and the
-//!    global block are still done in full. On the replayed UAV flight a change
+//!    `partial_refactorisation_equals_full`). On the replayed UAV flight a change
 //!    of guess refactorises 64 % of the blocks on average; obstacle window 1194 →
-//!    1133 M instructions (−5.1 %), whole-flight p99 1.44 → 1.35–1.37 ms. The
+//!    1133 M instructions (−5.1 %), whole-flight p99 1.44 → 1.35–1.37 ms.
+//!    The assembly and the leaves' elimination are partial too: every storage
+//!    location has an owner (`BlockLdl::owner`: block k owns its diagonal
+//!    block, G_k, E_{k−1} and its leaves' entries; the global block and the
+//!    leaves without neighbours belong to all), a row's entries lie in blocks
+//!    up to the last one it touches, and only the owners 0..=k and the global
+//!    one are copied, summed and eliminated, in the order of a full assembly;
+//!    the storage of the later blocks still holds their last assembly with its
+//!    leaves eliminated. Counts unchanged; obstacle window 845.5 → 821.8 M
+//!    instructions (−2.8 %), the bench's N = 150 take-off window 1871 → 1804 M
+//!    (−3.6 %), ball-on-plate t1 74.34 → 74.47 M (+0.2 %: its partial
+//!    refactorisations are few, and most of them redo block 0 only). The
 //!    same holds at a new QP's first factorisation when rows inside the last
 //!    guess moved in place (an SQP iteration re-linearises the avoidance rows):
 //!    the blocks those rows enter are refactorised with the rest of the change.
@@ -221,7 +231,12 @@
 //! bound slack and the dynamics multipliers (29 wide for the UAV instead of
 //! 37); the dense kernels skip structural zeros (Ê_k is nonzero only in the multiplier columns, because
 //! E_k couples the dynamics multipliers to x_{k+1} only). The cost per
-//! iteration is linear in N.
+//! iteration is linear in N. A leaf whose L entries come out all zero (the
+//! slack of a vacant avoidance slot, whose row is 0·y − σ ≤ β) skips its Schur
+//! updates and its terms in the solve, which are all p·0·0 or 0·r (the UAV
+//! has 8 slots per output point and senses 0–3 obstacles at a time): obstacle
+//! window 821.8 → 801.1 M instructions (−2.5 %), N = 150 take-off window 1804
+//! → 1763 M, ball-on-plate t1 74.47 → 74.56 M; counts unchanged.
 //!
 //! # Default: the Riccati elimination of the same blocks
 //! When the detected pattern has the dynamics form (every row of E_k a single
@@ -706,6 +721,19 @@ struct BlockLdl {
     /// Schur updates (core destination, slot a, slot b) of each leaf, CSR.
     lsp: Vec<usize>,
     lsch: Vec<(u32, u32, u32)>,
+    /// Leaves are ordered by stage block: those of blocks ..k are ..`lend[k]`
+    /// (nb + 1 entries).
+    lend: Vec<usize>,
+    /// The leaves without neighbours (a pivot only, owned by no stage block:
+    /// eliminated in every factorisation, partial or not), ascending.
+    lfree: Vec<usize>,
+    /// Owner of each leaf: its stage block, or nb for a free one.
+    lown: Vec<u32>,
+    /// Whether each leaf's L entries were all zero at its last elimination.
+    lzero: Vec<bool>,
+    /// Dynamically regularised leaf pivots of each owner at its last
+    /// elimination (nb + 1 entries).
+    ldyn: Vec<u32>,
     /// The Riccati elimination of the stage blocks, when it applies.
     ric: Option<riccati::Plan>,
     /// Whether the last factorisation is the Riccati one.
@@ -718,6 +746,31 @@ struct BlockLdl {
 impl BlockLdl {
     fn bsize(&self, k: usize) -> usize {
         self.boff[k + 1] - self.boff[k]
+    }
+
+    /// The owner of storage location `l`, for the partial assembly: stage block
+    /// k owns its diagonal block, G_k, E_{k−1} (the rows of block k) and its
+    /// leaves' entries; the global block, the free leaves (and anything beyond
+    /// the storage) belong to nb, which every assembly includes. The entries of
+    /// an inequality row all lie in blocks up to the last one it touches.
+    fn owner(&self, l: usize) -> usize {
+        let nb = self.nb;
+        let ng = self.bsize(nb);
+        let e_start = self.doff[nb] + ng * ng;
+        let g_start = self.goff.first().copied().unwrap_or(self.ld_off);
+        if l < e_start {
+            self.doff.partition_point(|&o| o <= l) - 1
+        } else if l < g_start {
+            self.eoff.partition_point(|&o| o <= l)
+        } else if l < self.ld_off {
+            self.goff.partition_point(|&o| o <= l) - 1
+        } else if l < self.lo_off {
+            self.lown[l - self.ld_off] as usize
+        } else if l < self.m.len() {
+            self.lown[self.lptr.partition_point(|&t| t <= l - self.lo_off) - 1] as usize
+        } else {
+            nb
+        }
     }
 
     /// Dense LDLᵀ in place of the column-major n×n block `m` (lower part used),
@@ -845,26 +898,62 @@ impl BlockLdl {
     /// Scalar pivots of the leaves, and their Schur complements on the blocks
     /// (the first step of both factorisations; resets the regularisation count).
     fn eliminate_leaves(&mut self) {
-        self.n_dyn = 0;
-        for l in 0..self.lptr.len() - 1 {
-            let mut p = self.m[self.ld_off + l];
-            if p <= DYN_EPS {
-                p = DYN_DELTA;
-                self.n_dyn += 1;
-            }
-            let pos = self.ncore + l;
-            self.d[pos] = p;
-            self.dinv[pos] = 1.0 / p;
-            let inv = 1.0 / p;
-            let (lo, hi) = (self.lo_off + self.lptr[l], self.lo_off + self.lptr[l + 1]);
-            for v in &mut self.m[lo..hi] {
-                *v *= inv;
-            }
-            for &(dst, ta, tb) in &self.lsch[self.lsp[l]..self.lsp[l + 1]] {
-                let la = self.m[self.lo_off + ta as usize];
-                let lb = self.m[self.lo_off + tb as usize];
-                self.m[dst as usize] -= p * la * lb;
-            }
+        self.eliminate_leaves_from(self.nb);
+    }
+
+    /// [`BlockLdl::eliminate_leaves`] of the leaves of stage blocks `..redo` and
+    /// of the free ones only; the others keep their last elimination (pivots, L
+    /// entries and Schur updates in `m`, regularisation counts in `ldyn`), which
+    /// the caller vouches for, as for [`riccati::Plan::factor`]. The leaves are
+    /// eliminated in the order of a full elimination, so the entries they share
+    /// come out the same to the bit.
+    fn eliminate_leaves_from(&mut self, redo: usize) {
+        let nb = self.nb;
+        let redo = redo.min(nb);
+        let end = self.lend[redo];
+        self.ldyn[..redo].fill(0);
+        self.ldyn[nb] = 0;
+        for l in 0..end {
+            self.eliminate_leaf(l);
+        }
+        let free = std::mem::take(&mut self.lfree);
+        for &l in &free[free.partition_point(|&l| l < end)..] {
+            self.eliminate_leaf(l);
+        }
+        self.lfree = free;
+        self.n_dyn = self.ldyn.iter().map(|&c| c as usize).sum();
+    }
+
+    /// One leaf's pivot (regularised dynamically, counted in `ldyn` of its
+    /// owner), its L entries and its Schur updates on the core.
+    #[inline(always)]
+    fn eliminate_leaf(&mut self, l: usize) {
+        let mut p = self.m[self.ld_off + l];
+        if p <= DYN_EPS {
+            p = DYN_DELTA;
+            self.ldyn[self.lown[l] as usize] += 1;
+        }
+        let pos = self.ncore + l;
+        self.d[pos] = p;
+        self.dinv[pos] = 1.0 / p;
+        let inv = 1.0 / p;
+        let (lo, hi) = (self.lo_off + self.lptr[l], self.lo_off + self.lptr[l + 1]);
+        let mut coupled = false;
+        for v in &mut self.m[lo..hi] {
+            *v *= inv;
+            coupled |= *v != 0.0;
+        }
+        // a leaf whose L entries are all zero (a vacant avoidance slot: its rows'
+        // other coefficients are 0) changes nothing on the core: its Schur
+        // updates, and its terms in the solve, are all p·0·0 or 0·r
+        self.lzero[l] = !coupled;
+        if !coupled {
+            return;
+        }
+        for &(dst, ta, tb) in &self.lsch[self.lsp[l]..self.lsp[l + 1]] {
+            let la = self.m[self.lo_off + ta as usize];
+            let lb = self.m[self.lo_off + tb as usize];
+            self.m[dst as usize] -= p * la * lb;
         }
     }
 
@@ -876,13 +965,14 @@ impl BlockLdl {
     ///
     /// `redo`: the number of leading stage blocks to factorise anew (see
     /// [`riccati::Plan::factor`]); the others keep the last factorisation, which
-    /// must have been this path's.
-    fn factor_riccati(&mut self, w: &[f64], a: &[f64], redo: usize) -> bool {
+    /// must have been this path's. `asm` (≥ `redo`): the stage blocks assembled
+    /// anew, whose leaves are eliminated anew ([`BlockLdl::eliminate_leaves_from`]).
+    fn factor_riccati(&mut self, w: &[f64], a: &[f64], redo: usize, asm: usize) -> bool {
         self.ric_active = false;
         let Some(mut plan) = self.ric.take() else {
             return false;
         };
-        self.eliminate_leaves();
+        self.eliminate_leaves_from(asm);
         let ok = plan.factor(self, w, a, redo);
         self.ric = Some(plan);
         if !ok {
@@ -1022,7 +1112,7 @@ impl BlockLdl {
         let ncore = self.ncore;
         for l in 0..self.lptr.len() - 1 {
             let rl = r[ncore + l];
-            if rl == 0.0 {
+            if rl == 0.0 || self.lzero[l] {
                 continue;
             }
             for t in self.lptr[l]..self.lptr[l + 1] {
@@ -1042,8 +1132,10 @@ impl BlockLdl {
         for l in 0..self.lptr.len() - 1 {
             let pos = ncore + l;
             let mut v = r[pos] * self.dinv[pos];
-            for t in self.lptr[l]..self.lptr[l + 1] {
-                v -= self.m[self.lo_off + t] * r[self.lnbr[t]];
+            if !self.lzero[l] {
+                for t in self.lptr[l]..self.lptr[l + 1] {
+                    v -= self.m[self.lo_off + t] * r[self.lnbr[t]];
+                }
             }
             r[pos] = v;
         }
@@ -1166,6 +1258,9 @@ struct PairGroups {
     row: Vec<u32>,
     nz: Vec<(u32, u32)>,
     coef: Vec<f64>,
+    /// The groups of each owner of their destination ([`BlockLdl::owner`]),
+    /// `optr[o]..optr[o + 1]` (nb + 2 entries; empty when not set).
+    optr: Vec<u32>,
 }
 
 impl PairGroups {
@@ -1231,7 +1326,13 @@ impl PairGroups {
 
     /// m\[dest_g\] += Σ_t w\[row_t\]·coef_t.
     fn add_to(&self, m: &mut [f64], w: &[f64]) {
-        for (g, &d) in self.dest.iter().enumerate() {
+        self.add_groups(m, w, 0..self.dest.len());
+    }
+
+    /// [`PairGroups::add_to`] of the groups `gs` only.
+    fn add_groups(&self, m: &mut [f64], w: &[f64], gs: std::ops::Range<usize>) {
+        for (g, &d) in self.dest[gs.clone()].iter().enumerate() {
+            let g = gs.start + g;
             let (lo, hi) = (self.ptr[g] as usize, self.ptr[g + 1] as usize);
             let mut acc = 0.0;
             for (&r, &c) in self.row[lo..hi].iter().zip(&self.coef[lo..hi]) {
@@ -1332,6 +1433,14 @@ pub struct StructuredQp {
     /// than the copy).
     ric_copy: Vec<(usize, usize)>,
     ric_single: Vec<u32>,
+    /// `ric_copy` and `ric_single` are ordered by owner ([`BlockLdl::owner`]):
+    /// owner o's entries are `ptr[o]..ptr[o + 1]` (nb + 2 entries).
+    ric_copy_ptr: Vec<u32>,
+    ric_single_ptr: Vec<u32>,
+    /// Whether every location that the Riccati factorisation of stage block k
+    /// reads is owned by k (checked at construction), so that a partial
+    /// refactorisation may assemble the blocks it factorises only.
+    part_asm: bool,
     /// The Riccati path failed earlier in this solve: the generic one is used.
     ric_off: bool,
     /// Refinement stalled at its first correction twice in a row in this solve:
@@ -1647,7 +1756,10 @@ impl StructuredQp {
         }
         let mut is_leaf = vec![false; n + me];
         let mut leaves = Vec::new();
+        // leaves of blocks ..k: ..lend[k]
+        let mut lend = vec![0usize; nb + 1];
         for (k, mb) in members.iter().enumerate().take(nb) {
+            lend[k] = leaves.len();
             for &v in mb {
                 if v < n
                     && p_diag[v] > 0.0
@@ -1661,6 +1773,7 @@ impl StructuredQp {
             }
         }
         let nleaf = leaves.len();
+        lend[nb] = nleaf;
         // Elastic slacks: for each inequality row, a leaf (a slack with a positive
         // quadratic cost, the avoidance slacks) entering it with a negative
         // coefficient, as its nonzero index into A.
@@ -1866,6 +1979,17 @@ impl StructuredQp {
             p.dest = dest(kpos[c1], kpos[c2]) as u32;
         }
         pairs.sort_by_key(|p| p.dest);
+        // the owner of each leaf (its stage block, nb for a free one)
+        let lown: Vec<u32> = (0..nleaf)
+            .map(|l| {
+                if lptr[l] == lptr[l + 1] {
+                    nb as u32
+                } else {
+                    (lend.partition_point(|&e| e <= l) - 1) as u32
+                }
+            })
+            .collect();
+        let lfree: Vec<usize> = (0..nleaf).filter(|&l| lown[l] == nb as u32).collect();
         // Schur updates of each leaf onto its neighbours (core × core, same block)
         let mut lsp = vec![0usize];
         let mut lsch: Vec<(u32, u32, u32)> = Vec::new();
@@ -2031,6 +2155,11 @@ impl StructuredQp {
             lnbr,
             lsp,
             lsch,
+            lend,
+            lfree,
+            lown,
+            lzero: vec![false; nleaf],
+            ldyn: vec![0; nb + 1],
             ric: None,
             ric_active: false,
             ric_fallbacks: 0,
@@ -2038,29 +2167,42 @@ impl StructuredQp {
         if opt.riccati {
             ldl.ric = riccati::Plan::detect(&ldl, &pat, &slacks);
         }
-        // what the Riccati assembly copies from `base`, as contiguous runs
-        let mut ric_copy: Vec<(usize, usize)> = Vec::new();
+        // what the Riccati assembly copies from `base`, as contiguous runs of one
+        // owner each, ordered by owner (`ric_copy_ptr`, `ric_single_ptr`: the
+        // ranges of owners 0..=nb)
+        let mut runs: Vec<(usize, usize, usize)> = Vec::new(); // (owner, start, length)
         if let Some(plan) = &ldl.ric {
             let mut locs = plan.locations();
             let gd = ldl.doff[nb];
             locs.extend(gd..gd + ng * ng);
             locs.extend(ld_off..total);
             locs.extend(ldl.lsch.iter().map(|&(d, _, _)| d as usize));
+            let mut locs: Vec<(usize, usize)> =
+                locs.into_iter().map(|l| (ldl.owner(l), l)).collect();
             locs.sort_unstable();
             locs.dedup();
-            for l in locs {
-                match ric_copy.last_mut() {
-                    Some((a, len)) if *a + *len == l => *len += 1,
-                    _ => ric_copy.push((l, 1)),
+            for (o, l) in locs {
+                match runs.last_mut() {
+                    Some((ro, a, len)) if *ro == o && *a + *len == l => *len += 1,
+                    _ => runs.push((o, l, 1)),
                 }
             }
         }
-        let ric_single: Vec<u32> = ric_copy
-            .iter()
-            .filter(|r| r.1 < RUN_MIN)
-            .flat_map(|&(a, len)| (a..a + len).map(|l| l as u32))
-            .collect();
-        ric_copy.retain(|r| r.1 >= RUN_MIN);
+        let (mut ric_copy, mut ric_single) = (Vec::new(), Vec::new());
+        let (mut ric_copy_ptr, mut ric_single_ptr) = (vec![0u32; nb + 2], vec![0u32; nb + 2]);
+        for &(o, a, len) in &runs {
+            if len < RUN_MIN {
+                ric_single.extend((a..a + len).map(|l| l as u32));
+                ric_single_ptr[o + 1] += len as u32;
+            } else {
+                ric_copy.push((a, len));
+                ric_copy_ptr[o + 1] += 1;
+            }
+        }
+        for o in 0..=nb {
+            ric_copy_ptr[o + 1] += ric_copy_ptr[o];
+            ric_single_ptr[o + 1] += ric_single_ptr[o];
+        }
         if ldl.ric.is_some() {
             for sl in &slacks {
                 for r in &sl.rows {
@@ -2070,8 +2212,27 @@ impl StructuredQp {
         }
         // the deferred pairs: the rows of the closed-form slacks, assembled only
         // for the generic path
+        pairs.sort_by_key(|p| (ldl.owner(p.dest as usize), p.dest));
         let (pairs_def, pairs_main): (Vec<Pair>, Vec<Pair>) =
             pairs.iter().partition(|p| row_def[p.row as usize]);
+        let mut pairs = PairGroups::new(&pairs_main, data.a.nzval.len());
+        pairs.optr = vec![0; nb + 2];
+        for &d in &pairs.dest {
+            pairs.optr[ldl.owner(d as usize) + 1] += 1;
+        }
+        for o in 0..=nb {
+            pairs.optr[o + 1] += pairs.optr[o];
+        }
+        // the partial assembly needs every location that block k's recursion
+        // reads (and its leaves' Schur updates write) to be owned by k
+        let part_asm = ldl.ric.as_ref().is_some_and(|plan| {
+            (0..nb).all(|k| plan.block_locations(k).all(|l| ldl.owner(l) == k))
+                && (0..nleaf).all(|l| {
+                    ldl.lsch[ldl.lsp[l]..ldl.lsp[l + 1]]
+                        .iter()
+                        .all(|&(d, _, _)| ldl.owner(d as usize) == ldl.lown[l] as usize)
+                })
+        });
         let mut ai_colptr = vec![0usize];
         let (mut ai_rowval, mut ai_nz) = (Vec::new(), Vec::new());
         for j in 0..n {
@@ -2153,10 +2314,13 @@ impl StructuredQp {
             p_dest,
             reg_dest,
             eq_dest,
-            pairs: PairGroups::new(&pairs_main, data.a.nzval.len()),
+            pairs,
             pairs_def: PairGroups::new(&pairs_def, data.a.nzval.len()),
             ric_copy,
             ric_single,
+            ric_copy_ptr,
+            ric_single_ptr,
+            part_asm,
             ric_off: false,
             ir_floor: false,
             ir_stalls: 0,
@@ -2656,21 +2820,29 @@ impl StructuredQp {
     /// [`StructuredQp::assemble_factor`] where the Riccati recursion factorises
     /// only the stage blocks `..redo` anew (the caller vouches that the last
     /// factorisation was the Riccati one and that nothing in blocks `redo..`
-    /// changed since); the assembly, the leaves and the global block are done in
-    /// full.
+    /// changed since). The assembly and the leaves' elimination cover those
+    /// blocks and the global block only ([`BlockLdl::owner`]; in full if the
+    /// plan reads a location another block owns): the storage of blocks `redo..`
+    /// still holds their last assembly, with their leaves eliminated.
     fn assemble_factor_from(&mut self, redo: usize) {
         self.as_fact_valid = false;
         self.fact_stale = None;
         if self.ldl.ric.is_some() && !self.ric_off {
+            // the owners 0..redo and the global one (all of them for redo ≥ nb)
+            let nb = self.ldl.nb;
+            let asm = if self.part_asm { redo.min(nb) } else { nb };
             let m = &mut self.ldl.m;
-            for &(a, len) in &self.ric_copy {
-                m[a..a + len].copy_from_slice(&self.base[a..a + len]);
+            for os in [0..asm, nb..nb + 1] {
+                let run = |p: &[u32]| p[os.start] as usize..p[os.end] as usize;
+                for &(a, len) in &self.ric_copy[run(&self.ric_copy_ptr)] {
+                    m[a..a + len].copy_from_slice(&self.base[a..a + len]);
+                }
+                for &l in &self.ric_single[run(&self.ric_single_ptr)] {
+                    m[l as usize] = self.base[l as usize];
+                }
+                self.pairs.add_groups(m, &self.w, run(&self.pairs.optr));
             }
-            for &l in &self.ric_single {
-                m[l as usize] = self.base[l as usize];
-            }
-            self.pairs.add_to(m, &self.w);
-            if !self.ldl.factor_riccati(&self.w, &self.a_nzval, redo) {
+            if !self.ldl.factor_riccati(&self.w, &self.a_nzval, redo, asm) {
                 self.riccati_failed();
             }
             return;
@@ -4679,12 +4851,16 @@ mod tests {
     fn partial_refactorisation_equals_full() {
         use rand::{Rng, SeedableRng};
         let s = scenario("uav_cluttered.toml");
+        // 8 obstacles fill every avoidance slot, 2 leave most of them vacant
         let mut qps = record_qps(&s, 24, 8, 4);
+        qps.extend(record_qps(&s, 12, 2, 4));
+        let n_uav = qps.len();
         for seed in 0..40u64 {
             qps.push(seeded_qp(4000 + seed, seed, 3, 12).1);
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let (mut partial, mut cases, mut moved_cases) = (0usize, 0usize, 0usize);
+        let (mut part_asm, mut vacant) = (0usize, 0usize);
         for (q, qp) in qps.iter().enumerate() {
             let Ok(mut st) = StructuredQp::new(qp, StructuredOptions::default()) else {
                 continue;
@@ -4692,6 +4868,9 @@ mod tests {
             if st.ldl.ric.is_none() || st.mi == 0 {
                 continue;
             }
+            // the recorded UAV QPs assemble in part too (block k's recursion reads
+            // only what block k owns)
+            assert!(st.part_asm || q >= n_uav, "QP {q}: full assembly only");
             let nb = st.ldl.nb;
             let mut cur = qp.clone();
             for trial in 0..4 {
@@ -4767,14 +4946,20 @@ mod tests {
                 assert_eq!(bits(&x1), bits(&x2), "QP {q} trial {trial}: solution");
                 cases += 1;
                 partial += usize::from((redo as usize) < nb);
+                part_asm += usize::from((redo as usize) < nb && st.part_asm);
+                vacant += st.ldl.lzero.iter().filter(|&&z| z).count();
             }
         }
         eprintln!(
-            "partial refactorisation: {partial} of {cases} cases skipped blocks, {moved_cases} after moving A in place"
+            "partial refactorisation: {partial} of {cases} cases skipped blocks ({part_asm} assembled in part), {moved_cases} after moving A in place; {vacant} uncoupled leaves"
         );
         assert!(
             cases >= 40 && partial * 2 >= cases && moved_cases >= 20,
             "{partial} of {cases}, {moved_cases}"
+        );
+        assert!(
+            part_asm * 4 >= partial && vacant > 0,
+            "{part_asm}, {vacant}"
         );
     }
 

@@ -458,6 +458,16 @@ impl Plan {
         v
     }
 
+    /// The locations of the KKT storage that [`Plan::factor`] reads for stage
+    /// block k.
+    pub(super) fn block_locations(&self, k: usize) -> impl Iterator<Item = usize> + '_ {
+        let b = &self.blocks[k];
+        b.gath
+            .iter()
+            .map(|&(_, l)| l as usize)
+            .chain(b.sl.iter().map(|s| s.vloc))
+    }
+
     /// 1 / e and F' = E⁻¹F of every pair from the constant KKT matrix `base`:
     /// they are scaled A_E entries, which change only with the equilibration, so
     /// they are computed when it changes, not in every factorisation.
