@@ -2832,7 +2832,13 @@ impl StructuredQp {
             let nb = self.ldl.nb;
             let asm = if self.part_asm { redo.min(nb) } else { nb };
             let m = &mut self.ldl.m;
-            for os in [0..asm, nb..nb + 1] {
+            // (one range when every owner is in)
+            let parts = if asm < nb {
+                [0..asm, nb..nb + 1]
+            } else {
+                [0..nb + 1, 0..0]
+            };
+            for os in parts.into_iter().filter(|os| !os.is_empty()) {
                 let run = |p: &[u32]| p[os.start] as usize..p[os.end] as usize;
                 for &(a, len) in &self.ric_copy[run(&self.ric_copy_ptr)] {
                     m[a..a + len].copy_from_slice(&self.base[a..a + len]);
