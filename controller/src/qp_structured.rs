@@ -5183,6 +5183,13 @@ mod tests {
                 };
                 let mut gen_qp = StructuredQp::new(&qp, generic).unwrap();
                 assert!(ric.ldl.ric.is_some(), "{name}: the Riccati path must apply");
+                // block 0's initial-state rows pair with their states
+                let nx = Controller::from_scenario(&s).unwrap().design().nx;
+                assert_eq!(
+                    ric.ldl.ric.as_ref().map(|p| p.initial_pairs()),
+                    Some(nx),
+                    "{name}: initial-state pairs"
+                );
                 assert!(gen_qp.ldl.ric.is_none());
                 for trial in 0..4 {
                     let span = if trial < 3 { 12.0 } else { 20.0 };

@@ -42,6 +42,29 @@
 //! (S the slack's pivot), a sum of non-negative terms on the diagonal, where
 //! S − Σ_{i∈j} w'_i is summed from the other rows, never subtracted.
 //!
+//! # Block 0
+//! Block 0 also holds the multipliers ν of the initial-state rows x(0) = x̂,
+//! each coupled to one state x_i by an entry e_i and to nothing else. Taken
+//! densely with the block's other columns, x_0 and ν fill in: eliminating x_0
+//! turns ν's diagonal into −E P̃⁻¹ E, an nx × nx dense negative block, and the
+//! block's dense LDLᵀ ran over 21 columns for the ball-on-plate (29 for the
+//! UAV) instead of 5. Each pair (x_i, ν_i) has the explicit inverse
+//!
+//! ```text
+//! [ P̃  E ]⁻¹   [ 0    E⁻¹         ]
+//! [ E  0 ]   = [ E⁻¹  −E⁻¹ P̃ E⁻¹ ]      (P̃: T_0[x, x] after the other columns)
+//! ```
+//!
+//! whose zero (x, x) part means that the pairs add nothing to the globals'
+//! Schur complement: block 0 factorises only its other columns (u_0 and its
+//! slacks), with x_0 and ν as trailing rows, and the solve takes x = E⁻¹ f_ν
+//! (eliminating it from the globals' right-hand side with T_0[G, x]), then,
+//! once the globals are known, ν = E⁻¹ (f_x − T_0[G, x]ᵀ g − P̃ x). A block 0
+//! whose multipliers do not all fit that pattern keeps the dense order. Counts
+//! unchanged on the replays (N = 150: 7.66 → 7.65 factorisations per step over
+//! the first 1500 steps); ball-on-plate t1 74.41 → 70.85 M instructions
+//! (−4.8 %), its median step 456 k → 430 k, UAV obstacle window 799.7 → 794.1 M.
+//!
 //! # Safeguards
 //! A P_k whose diagonal is not positive and finite, or that lost more than
 //! [`RIC_CANCEL`] of its size to the inputs' Schur update, and a non-finite
@@ -86,7 +109,8 @@
 //! [`Plan::detect`] checks the pattern: every row of every E_k has exactly one
 //! structural nonzero, in distinct multiplier columns that no global and no
 //! other multiplier of the block touches, and no block after the first holds
-//! a multiplier besides its λ_k. Anything else (say, a rate constraint coupling
+//! a multiplier besides its λ_k (block 0's other multipliers pair with its
+//! states if they can, "Block 0"). Anything else (say, a rate constraint coupling
 //! u_k and u_{k+1}, or an equality row inside a stage) keeps the generic
 //! factorisation. The
 //! multipliers' static regularisation −δ is left out of the pair (the pair's
@@ -176,6 +200,12 @@ struct Blk {
     gath: Vec<(u32, u32)>,
     /// The block's closed-form slacks.
     sl: Vec<Sl>,
+    /// Block 0 only: the pairs (x_i, ν_i) of the initial-state rows x(0) = x̂,
+    /// eliminated with their explicit inverse (module docs, "Block 0"). Their
+    /// states are T rows nu..nu + n0, their multipliers nu + n0..nu + 2·n0
+    /// (nr = nu + 2·n0); `e0loc` holds each pair's entry e_i = KKT\[ν_i, x_i\].
+    n0: usize,
+    e0loc: Vec<usize>,
 }
 
 /// The Riccati factorisation plan and its numeric storage.
@@ -196,6 +226,8 @@ pub(super) struct Plan {
     pf: Vec<f64>,
     /// 1 / e of every pair (offset `pfoff`-like: `eoff` of the block).
     ei: Vec<f64>,
+    /// 1 / e_i of block 0's initial-state pairs.
+    e0inv: Vec<f64>,
     /// Scratch: Z = [F'ᵀ P; −C] (column-major nt × nx), two vectors of nx + na
     /// (a pair's states, then the globals), one nt vector.
     q: Vec<f64>,
@@ -331,7 +363,46 @@ impl Plan {
                 }
             }
             let mut rpos: Vec<usize> = (0..n).filter(|&p| role[p] == 0).collect();
-            let nu = rpos.len();
+            // Block 0: the multipliers ν_i of the initial-state rows x(0) = x̂ couple
+            // to one state each (and to nothing else): those pairs take their
+            // explicit inverse (module docs, "Block 0"), after the other columns
+            let (mut n0, mut e0loc) = (0usize, Vec::new());
+            if k == 0 {
+                let mults: Vec<usize> = rpos
+                    .iter()
+                    .copied()
+                    .filter(|&p| ldl.signs[b0 + p] < 0)
+                    .collect();
+                let mut taken = vec![false; n];
+                let mut partner = Vec::with_capacity(mults.len());
+                let paired = !mults.is_empty()
+                    && mults.iter().all(|&c| {
+                        let nbrs: Vec<usize> =
+                            (0..n).filter(|&q| q != c && pat[loc(0, c, q)]).collect();
+                        let fits = nbrs.len() == 1
+                            && role[nbrs[0]] == 0
+                            && ldl.signs[b0 + nbrs[0]] > 0
+                            && !taken[nbrs[0]]
+                            && !(0..na).any(|a| pat[ldl.goff[0] + a * n + c]);
+                        if fits {
+                            taken[nbrs[0]] = true;
+                            partner.push(nbrs[0]);
+                        }
+                        fits
+                    });
+                if paired {
+                    n0 = mults.len();
+                    e0loc = mults
+                        .iter()
+                        .zip(&partner)
+                        .map(|(&c, &q)| loc(0, c, q))
+                        .collect();
+                    rpos.retain(|&p| ldl.signs[b0 + p] > 0 && !taken[p]);
+                    rpos.extend_from_slice(&partner);
+                    rpos.extend_from_slice(&mults);
+                }
+            }
+            let nu = rpos.len() - 2 * n0;
             // A multiplier eliminated before the states it constrains (the terminal
             // equality x(N) = x_a: its pivot is −δ alone) would amplify by 1/δ; such
             // blocks keep the generic order, which takes the states first.
@@ -412,6 +483,8 @@ impl Plan {
                 sl,
                 pfoff,
                 gath,
+                n0,
+                e0loc,
             });
             toff += nt * nt;
             pfoff += nxp * (nxp + na);
@@ -424,6 +497,7 @@ impl Plan {
                 return None;
             }
         }
+        let n0 = blocks[0].n0;
         Some(Plan {
             bdyn: vec![0; blocks.len()],
             blocks,
@@ -432,6 +506,7 @@ impl Plan {
             fdt: vec![0.0; fdoff],
             pf: vec![0.0; pfoff],
             ei: vec![0.0; eioff],
+            e0inv: vec![0.0; n0],
             q: vec![0.0; nx_max * nt_max],
             wa: vec![0.0; nx_max + na],
             wb: vec![0.0; nx_max + na],
@@ -458,6 +533,13 @@ impl Plan {
         v
     }
 
+    /// The number of block 0's initial-state pairs (x_i, ν_i) taken with their
+    /// explicit inverse (0: block 0 is factorised densely, multipliers included).
+    #[cfg(test)]
+    pub(super) fn initial_pairs(&self) -> usize {
+        self.blocks[0].n0
+    }
+
     /// The locations of the KKT storage that [`Plan::factor`] reads for stage
     /// block k.
     pub(super) fn block_locations(&self, k: usize) -> impl Iterator<Item = usize> + '_ {
@@ -472,6 +554,9 @@ impl Plan {
     /// they are scaled A_E entries, which change only with the equilibration, so
     /// they are computed when it changes, not in every factorisation.
     pub(super) fn refresh_dynamics(&mut self, base: &[f64]) {
+        for (e, &l) in self.e0inv.iter_mut().zip(&self.blocks[0].e0loc) {
+            *e = 1.0 / base[l];
+        }
         for b in &self.blocks {
             let ei = &mut self.ei[b.eioff..b.eioff + b.lam.len()];
             for (e, &l) in ei.iter_mut().zip(&b.eloc) {
@@ -726,7 +811,9 @@ impl Plan {
             // P_k must stay positive, and must not come out of a cancellation that
             // lost more than log10(RIC_CANCEL) digits (a slack with a huge barrier
             // weight eliminated before the state it bounds)
-            for (t, &before) in self.dx[..nr - b.nu].iter().enumerate() {
+            // (block 0's initial-state pairs take no pivot: nothing to test)
+            let tested = if b.n0 > 0 { 0 } else { nr - b.nu };
+            for (t, &before) in self.dx[..tested].iter().enumerate() {
                 let j = b.nu + t;
                 let after = tk[j * nt + j];
                 if !(after > 0.0 && after.is_finite() && before <= RIC_CANCEL * after) {
@@ -798,6 +885,18 @@ impl Plan {
                     }
                 }
             }
+            // block 0's pairs (x_i, ν_i): f_G −= C E⁻¹ f_ν (C = T[G, x]); their
+            // inverse has no (x, x) part, so nothing else changes
+            let n0 = b.n0;
+            for i in 0..n0 {
+                let xi = fl[nu + n0 + i] * self.e0inv[i];
+                if xi != 0.0 {
+                    let col = &tk[(nu + i) * nt + nr..(nu + i + 1) * nt];
+                    for (g, &c) in fl[nr..].iter_mut().zip(col) {
+                        *g -= c * xi;
+                    }
+                }
+            }
             for (f, &ki) in fl.iter().zip(&b.kidx) {
                 r[ki] = *f;
             }
@@ -821,6 +920,30 @@ impl Plan {
             for (f, &ki) in fl.iter_mut().zip(&b.kidx) {
                 *f = r[ki];
             }
+            // block 0's pairs: x = E⁻¹ f_ν, then ν = E⁻¹ (f_x − Cᵀ g − P̃ x), with P̃
+            // = T[x, x] after the other columns' Schur update
+            let n0 = b.n0;
+            if n0 > 0 {
+                let x = &mut self.wa[..n0];
+                for (i, xi) in x.iter_mut().enumerate() {
+                    *xi = fl[nu + n0 + i] * self.e0inv[i];
+                }
+                for i in 0..n0 {
+                    let c = nu + i;
+                    let mut v = fl[c] - super::dot2(&tk[c * nt + nr..(c + 1) * nt], &fl[nr..]);
+                    for (j, &xj) in x.iter().enumerate() {
+                        let cj = nu + j;
+                        v -= xj
+                            * if cj >= c {
+                                tk[c * nt + cj]
+                            } else {
+                                tk[cj * nt + c]
+                            };
+                    }
+                    fl[nu + n0 + i] = v * self.e0inv[i];
+                }
+                fl[nu..nu + n0].copy_from_slice(x);
+            }
             for j in (0..nu).rev() {
                 let mut v = fl[j] * ldl.dinv[b.kidx[j]];
                 for (x, &l) in fl[j + 1..].iter().zip(&tk[j * nt + j + 1..(j + 1) * nt]) {
@@ -828,7 +951,7 @@ impl Plan {
                 }
                 fl[j] = v;
             }
-            for (f, &ki) in fl[..nu].iter().zip(&b.kidx) {
+            for (f, &ki) in fl[..nu + 2 * n0].iter().zip(&b.kidx) {
                 r[ki] = *f;
             }
             for sl in &b.sl {
