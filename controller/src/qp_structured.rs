@@ -2210,9 +2210,10 @@ impl StructuredQp {
                 }
             }
         }
+        // the groups ordered by owner (stable: a destination's pairs keep their order)
+        pairs.sort_by_key(|p| (ldl.owner(p.dest as usize), p.dest));
         // the deferred pairs: the rows of the closed-form slacks, assembled only
         // for the generic path
-        pairs.sort_by_key(|p| (ldl.owner(p.dest as usize), p.dest));
         let (pairs_def, pairs_main): (Vec<Pair>, Vec<Pair>) =
             pairs.iter().partition(|p| row_def[p.row as usize]);
         let mut pairs = PairGroups::new(&pairs_main, data.a.nzval.len());

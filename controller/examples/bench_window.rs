@@ -1,0 +1,102 @@
+//! The N-scaling window of `benches/controller_step.rs` without criterion: the
+//! UAV take-off with 2 spheres about 3 m ahead, one QP per step, 60 recorded
+//! steps replayed in cycles with a cold start at each cycle's first step, as the
+//! bench does (issue 11: "N = 150 within 3.5× the N = 50 time").
+//!
+//! ```text
+//! NH=150 REPS=12 cargo run --release -p controller --example bench_window
+//! ```
+//!
+//! Prints the factorisations per step of the last cycle and, with 3 cycles or
+//! more, the wall time per step (the first cycle dropped, then the least and the
+//! median over the others). `NH` sets the horizon (50), `REPS` the cycles (2),
+//! `PER=1` prints every step of the last cycle. Under callgrind
+//! (`--toggle-collect='*Controller::step*'`) a run with `REPS=2` minus one with
+//! `REPS=1` is one cycle's instruction count (the recording pass counts too).
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use common::scenario::Scenario;
+use controller::Controller;
+use controller::penalty::spheres_ahead;
+
+/// The bench's sphere count and recorded steps.
+const OBSTACLES: usize = 2;
+const STEPS: usize = 60;
+/// A budget no step reaches (counts must not depend on the timing, even under
+/// valgrind).
+const BUDGET: Duration = Duration::from_secs(1000);
+
+/// A positive integer from the environment variable `name`, else `default`.
+fn env_count(name: &str, default: usize) -> anyhow::Result<usize> {
+    match std::env::var(name) {
+        Err(_) => Ok(default),
+        Ok(v) => match v.parse::<usize>() {
+            Ok(n) if n > 0 => Ok(n),
+            _ => bail!("{name} = {v:?}: expected a positive integer"),
+        },
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    let horizon = env_count("NH", 50)?;
+    let reps = env_count("REPS", 2)?;
+    let per_step = std::env::var("PER").is_ok();
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/uav_cluttered.toml");
+    let mut s = Scenario::load(&path).with_context(|| format!("{}", path.display()))?;
+    s.controller.horizon = horizon;
+    s.controller.solver.max_sqp_iters = 1;
+    s.validate().context("scenario with the horizon changed")?;
+    let target = s.controller.target.clone();
+    // the recorded states, on the linear prediction model (as the bench)
+    let mut ctl = Controller::from_scenario(&s)?;
+    let design = ctl.design().clone();
+    let mut x = s.plant.x0.clone();
+    let mut states = Vec::with_capacity(STEPS);
+    for _ in 0..STEPS {
+        states.push(x.clone());
+        let obs = spheres_ahead(OBSTACLES, &x, &target);
+        let u = ctl.step(&x, &obs, &target, BUDGET).u.clone();
+        x = design.predict(&x, &u);
+    }
+    let obstacles: Vec<_> = states
+        .iter()
+        .map(|x| spheres_ahead(OBSTACLES, x, &target))
+        .collect();
+    let mut ctl = Controller::from_scenario(&s)?;
+    let mut times = Vec::with_capacity(reps);
+    let mut facts = 0u64;
+    for r in 0..reps {
+        ctl.reset();
+        let last = r + 1 == reps;
+        let t0 = Instant::now();
+        for (k, (x, obs)) in states.iter().zip(&obstacles).enumerate() {
+            let o = ctl.step(x, obs, &target, BUDGET);
+            if last {
+                facts += u64::from(o.qp_iters);
+                if per_step {
+                    println!("step {k}: {} factorisations, {:?}", o.qp_iters, o.status);
+                }
+            }
+        }
+        times.push(t0.elapsed().as_secs_f64() * 1e3 / STEPS as f64);
+    }
+    print!(
+        "N = {horizon}: {:.2} factorisations per step",
+        facts as f64 / STEPS as f64
+    );
+    if times.len() >= 3 {
+        let mut t = times[1..].to_vec();
+        t.sort_by(f64::total_cmp);
+        print!(
+            "; {:.3} ms per step at least, {:.3} median ({} cycles)",
+            t[0],
+            t[t.len() / 2],
+            t.len()
+        );
+    }
+    println!();
+    Ok(())
+}
