@@ -1978,7 +1978,6 @@ impl StructuredQp {
             let c2 = a_col[p.nz2 as usize] as usize;
             p.dest = dest(kpos[c1], kpos[c2]) as u32;
         }
-        pairs.sort_by_key(|p| p.dest);
         // the owner of each leaf (its stage block, nb for a free one)
         let lown: Vec<u32> = (0..nleaf)
             .map(|l| {
@@ -2210,7 +2209,8 @@ impl StructuredQp {
                 }
             }
         }
-        // the groups ordered by owner (stable: a destination's pairs keep their order)
+        // grouped by destination, the groups ordered by owner (a stable sort: a
+        // destination's pairs keep their order)
         pairs.sort_by_key(|p| (ldl.owner(p.dest as usize), p.dest));
         // the deferred pairs: the rows of the closed-form slacks, assembled only
         // for the generic path
@@ -2837,9 +2837,9 @@ impl StructuredQp {
             let parts = if asm < nb {
                 [0..asm, nb..nb + 1]
             } else {
-                [0..nb + 1, 0..0]
+                [0..nb + 1, nb + 1..nb + 1]
             };
-            for os in parts.into_iter().filter(|os| !os.is_empty()) {
+            for os in parts {
                 let run = |p: &[u32]| p[os.start] as usize..p[os.end] as usize;
                 for &(a, len) in &self.ric_copy[run(&self.ric_copy_ptr)] {
                     m[a..a + len].copy_from_slice(&self.base[a..a + len]);
