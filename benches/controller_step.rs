@@ -3,7 +3,10 @@
 //! * ball-on-plate (N = 8), warm and cold;
 //! * UAV (N = 50, 12 states, 4 inputs) with 0, 2 and 8 sphere obstacles, warm
 //!   (default 3 SQP iterations, and 1 QP per step) and cold;
-//! * UAV with 2 obstacles at N = 25, 50, 100, 150.
+//! * UAV with 2 obstacles at N = 25, 50, 100, 150, and without obstacles at
+//!   N = 50 and 150 (the spheres sit where only the longer horizons reach them,
+//!   so that pair separates the cost of the horizon from that of its QPs'
+//!   extra active-set changes).
 //!
 //! Before the criterion runs, a plain timing pass prints median / p99 wall
 //! clock, SQP iteration and factorisation counts per step over a recorded closed loop
@@ -168,12 +171,21 @@ fn benches(c: &mut Criterion) {
             g.bench_function(&label, |b| b.iter(|| case.step()));
         }
     }
-    for n in [25usize, 50, 100, 150] {
+    // N-scaling: the window with 2 spheres (which only the longer horizons reach)
+    // and, at N = 50 / 150, the same window without obstacles
+    for (n, n_obs) in [
+        (25usize, 2usize),
+        (50, 2),
+        (100, 2),
+        (150, 2),
+        (50, 0),
+        (150, 0),
+    ] {
         let mut s = uav.clone();
         s.controller.horizon = n;
         s.controller.solver.max_sqp_iters = 1;
-        let label = format!("uav_obs2_1qp_N{n}");
-        let mut case = Case::new(&s, 2, 60, false);
+        let label = format!("uav_obs{n_obs}_1qp_N{n}");
+        let mut case = Case::new(&s, n_obs, 60, false);
         summary(&label, &mut case, n_sum / 4);
         g.bench_function(&label, |b| b.iter(|| case.step()));
     }

@@ -10,7 +10,9 @@
 //! Prints the factorisations per step of the last cycle and, with 3 cycles or
 //! more, the wall time per step (the first cycle dropped, then the least and the
 //! median over the others). `NH` sets the horizon (50), `REPS` the cycles (2),
-//! `PER=1` prints every step of the last cycle. Under callgrind
+//! `OBS` the spheres (2; `OBS=0`: the same window without obstacles),
+//! `PER=1` prints every step of the last cycle, `RUST_LOG=controller=trace`
+//! the solver's iterations (stderr). Under callgrind
 //! (`--toggle-collect='*Controller::step*'`) a run with `REPS=2` minus one with
 //! `REPS=1` is one cycle's instruction count (the recording pass counts too).
 
@@ -28,20 +30,30 @@ const STEPS: usize = 60;
 /// valgrind).
 const BUDGET: Duration = Duration::from_secs(1000);
 
-/// A positive integer from the environment variable `name`, else `default`.
-fn env_count(name: &str, default: usize) -> anyhow::Result<usize> {
+/// An integer of at least `min` from the environment variable `name`, else
+/// `default`.
+fn env_usize(name: &str, default: usize, min: usize) -> anyhow::Result<usize> {
     match std::env::var(name) {
         Err(_) => Ok(default),
         Ok(v) => match v.parse::<usize>() {
-            Ok(n) if n > 0 => Ok(n),
-            _ => bail!("{name} = {v:?}: expected a positive integer"),
+            Ok(n) if n >= min => Ok(n),
+            _ => bail!("{name} = {v:?}: expected an integer of at least {min}"),
         },
     }
 }
 
 fn main() -> anyhow::Result<()> {
-    let horizon = env_count("NH", 50)?;
-    let reps = env_count("REPS", 2)?;
+    // `RUST_LOG=controller=trace` prints the solver's iterations (to stderr)
+    if let Ok(f) = tracing_subscriber::EnvFilter::try_from_default_env() {
+        tracing_subscriber::fmt()
+            .with_env_filter(f)
+            .with_target(false)
+            .with_writer(std::io::stderr)
+            .init();
+    }
+    let horizon = env_usize("NH", 50, 1)?;
+    let n_obs = env_usize("OBS", OBSTACLES, 0)?;
+    let reps = env_usize("REPS", 2, 1)?;
     let per_step = std::env::var("PER").is_ok();
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/uav_cluttered.toml");
@@ -57,13 +69,13 @@ fn main() -> anyhow::Result<()> {
     let mut states = Vec::with_capacity(STEPS);
     for _ in 0..STEPS {
         states.push(x.clone());
-        let obs = spheres_ahead(OBSTACLES, &x, &target);
+        let obs = spheres_ahead(n_obs, &x, &target);
         let u = ctl.step(&x, &obs, &target, BUDGET).u.clone();
         x = design.predict(&x, &u);
     }
     let obstacles: Vec<_> = states
         .iter()
-        .map(|x| spheres_ahead(OBSTACLES, x, &target))
+        .map(|x| spheres_ahead(n_obs, x, &target))
         .collect();
     let mut ctl = Controller::from_scenario(&s)?;
     let mut times = Vec::with_capacity(reps);
