@@ -172,7 +172,7 @@ fn benches(c: &mut Criterion) {
         }
     }
     // N-scaling: the window with 2 spheres (which only the longer horizons reach)
-    // and, at N = 50 / 150, the same window without obstacles
+    // and, at N = 50 / 150, the take-off window recorded without obstacles
     for (n, n_obs) in [
         (25usize, 2usize),
         (50, 2),

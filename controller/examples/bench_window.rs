@@ -10,7 +10,7 @@
 //! Prints the factorisations per step of the last cycle and, with 3 cycles or
 //! more, the wall time per step (the first cycle dropped, then the least and the
 //! median over the others). `NH` sets the horizon (50), `REPS` the cycles (2),
-//! `OBS` the spheres (2; `OBS=0`: the same window without obstacles),
+//! `OBS` the spheres (2; `OBS=0`: the take-off recorded and replayed without obstacles),
 //! `PER=1` prints every step of the last cycle, `RUST_LOG=controller=trace`
 //! the solver's iterations (stderr). Under callgrind
 //! (`--toggle-collect='*Controller::step*'`) a run with `REPS=2` minus one with
