@@ -198,6 +198,10 @@ pub struct Problem {
     pub eps2: bool,
     /// Exact-penalty weight ρ.
     pub soft_weight: f64,
+    /// Dead zone of the L1-priced rows in [`Problem::cost`]: a violation up to
+    /// `soft_tol`·(1 + the row's magnitude) is not priced (`qp_tol`, the QP's own
+    /// row-wise feasibility test; see [`Problem::cost`]).
+    pub soft_tol: f64,
     slots: Vec<Slot>,
     points: Vec<PointRows>,
     a_pos: Vec<usize>,
@@ -738,6 +742,7 @@ impl Problem {
             margin,
             eps2,
             soft_weight: rho,
+            soft_tol: c.solver.qp_tol,
             slots,
             points,
             a_pos,
@@ -900,6 +905,18 @@ impl Problem {
 
     /// The true cost V_N of a plan (states must be simulated). Infeasible hard
     /// constraints (input bounds, λZ_s) give +inf.
+    ///
+    /// The exact-penalty part ρ·Σ v_i prices each violation v_i of an L1 row (state
+    /// bound, general row, terminal constraint) beyond a dead zone: v_i = max(0,
+    /// r_i − τ(1 + m_i)), with r_i the row's residual, m_i the sum of the magnitudes
+    /// of its terms (|x_j| for a state bound) and τ = [`Problem::soft_tol`]
+    /// (`qp_tol`, about the tolerance within which the QP itself counts a row as met). Without it, V_N near a set point is
+    /// rounding: the plan is re-simulated from the QP's inputs, so x(N) misses x_a by
+    /// the QP's dynamics residuals carried through N steps, about 1e-12 per row at
+    /// N = 150, which ρ = 1e6 turns into 1e-5 of a V_N whose real part is 1e-9. The
+    /// SQP loop then chased that noise: on the replayed N = 150 UAV flight 1962 hover
+    /// steps ran all 3 QPs (line searches cut to α = 1/32) and ended
+    /// `iteration_limit`; with the dead zone none does (p90 step 0.89 → 0.49 ms).
     pub fn cost(&self, plan: &Plan, sensed: &[Option<KeepOut>]) -> CostParts {
         let d = &self.design;
         let (nx, nu, nth, n) = (d.nx, d.nu, d.ntheta, d.horizon);
@@ -960,14 +977,16 @@ impl Problem {
                 if d.rows_h.nrows() > 0 {
                     let mut mv: f64 = 0.0;
                     for j in 0..d.rows_h.nrows() {
-                        let mut s = 0.0;
+                        let (mut s, mut mag) = (0.0, d.rows_rhs[j].abs());
                         for i in 0..nx {
                             s += d.rows_h[(j, i)] * xk[i];
+                            mag += (d.rows_h[(j, i)] * xk[i]).abs();
                         }
                         for i in 0..nu {
                             s += d.rows_h[(j, nx + i)] * uk[i];
+                            mag += (d.rows_h[(j, nx + i)] * uk[i]).abs();
                         }
-                        mv = mv.max(s - d.rows_rhs[j]);
+                        mv = mv.max(s - d.rows_rhs[j] - self.soft_tol * (1.0 + mag));
                     }
                     soft += mv;
                 }
@@ -977,7 +996,8 @@ impl Problem {
             }
             let mut mv: f64 = 0.0;
             for i in 0..nx {
-                mv = mv.max(xk[i] - d.x_hi[i]).max(d.x_lo[i] - xk[i]);
+                let t = self.soft_tol * (1.0 + xk[i].abs());
+                mv = mv.max(xk[i] - d.x_hi[i] - t).max(d.x_lo[i] - xk[i] - t);
             }
             soft += mv;
         }
@@ -985,16 +1005,19 @@ impl Problem {
         let xn = &plan.x[n * nx..(n + 1) * nx];
         let ts = &d.terminal;
         for i in 0..ts.g_x.nrows() {
-            let mut s = -ts.rhs[i];
+            let (mut s, mut mag) = (-ts.rhs[i], ts.rhs[i].abs());
             for j in 0..nx {
                 s += ts.g_x[(i, j)] * xn[j];
+                mag += (ts.g_x[(i, j)] * xn[j]).abs();
             }
             for j in 0..nth {
                 s += ts.g_theta[(i, j)] * plan.theta[j];
+                mag += (ts.g_theta[(i, j)] * plan.theta[j]).abs();
             }
+            let t = self.soft_tol * (1.0 + mag);
             soft += match ts.kind {
-                TerminalKind::Equality => s.abs(),
-                TerminalKind::Polyhedron => s.max(0.0),
+                TerminalKind::Equality => (s.abs() - t).max(0.0),
+                TerminalKind::Polyhedron => (s - t).max(0.0),
             };
         }
         out.slack_active = soft > 1e-7;
@@ -1221,6 +1244,62 @@ impl Problem {
 #[cfg(test)]
 mod tests {
     use super::{Plan, diagonal_of, quad, quad_w};
+
+    /// The exact-penalty term's dead zone: on the UAV design (terminal equality
+    /// x(N) = x_a, state bounds), a plan at the steady state costs nothing; moving
+    /// x(N) or a state past its bound by rounding-sized amounts costs nothing
+    /// either, and by 1e-5 costs ρ·(1e-5 − τ(1 + m)), m the row's magnitude.
+    #[test]
+    fn soft_term_prices_violations_beyond_the_qp_tolerance() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios/uav_cluttered.toml");
+        let s = common::scenario::Scenario::load(path).expect("scenario");
+        let ctl = crate::Controller::from_scenario(&s).expect("design");
+        let pb = ctl.problem();
+        let d = &pb.design;
+        let (nx, n) = (d.nx, d.horizon);
+        let (rho, tau) = (pb.soft_weight, pb.soft_tol);
+        assert_eq!(tau, s.controller.solver.qp_tol);
+        assert_eq!(d.terminal.kind, super::TerminalKind::Equality);
+        let at_rest = Plan::zeros(d);
+        assert_eq!(pb.cost(&at_rest, &[]).soft, 0.0);
+        for (delta, priced) in [(1e-13, false), (1e-10, false), (1e-5, true)] {
+            // x(N)_0 off x_a: the equality rows on x(N)_0 carry it (the row of
+            // component 0 of x(N) − x_a, magnitude δ)
+            let mut p = Plan::zeros(d);
+            p.x[n * nx] = delta;
+            let c = pb.cost(&p, &[]);
+            let g = &d.terminal.g_x;
+            let want: f64 = (0..g.nrows())
+                .map(|i| {
+                    let r = (g[(i, 0)] * delta).abs();
+                    (r - tau * (1.0 + r)).max(0.0)
+                })
+                .sum::<f64>()
+                * rho;
+            assert!(
+                (c.soft - want).abs() <= 1e-9 * want.max(1e-300),
+                "{delta}: {} vs {want}",
+                c.soft
+            );
+            assert_eq!(c.soft > 0.0, priced, "{delta}: {}", c.soft);
+            // a state at stage 1 past its upper bound by δ
+            let j = (0..nx)
+                .find(|&j| d.x_hi[j].is_finite())
+                .expect("a bounded state");
+            let mut p = Plan::zeros(d);
+            p.x[nx + j] = d.x_hi[j] + delta;
+            let xv = p.x[nx + j];
+            let want = rho * ((xv - d.x_hi[j]) - tau * (1.0 + xv.abs())).max(0.0);
+            let c = pb.cost(&p, &[]);
+            assert!(
+                (c.soft - want).abs() <= 1e-6 * want.max(1e-300),
+                "{delta}: {} vs {want}",
+                c.soft
+            );
+            assert_eq!(c.soft > 0.0, priced, "{delta}: {}", c.soft);
+        }
+    }
 
     /// `point_output` over the nonzeros of C, D and M_y equals the dense rows'
     /// sums bit for bit, at every stage, the terminal point (u_N = M_u θ) and
