@@ -642,6 +642,9 @@ pub struct SolverConfig {
     /// QP tolerance (relative gap and feasibility). Default 1e-8: the exact L1
     /// penalties turn a primal residual r into up to ρ·r (`soft_weight` = 1e6) of
     /// V_N, so 1e-6 left plans up to 0.4 % above the optimum near the set point.
+    /// It is also the dead zone of those penalties in the controller's V_N: a row
+    /// that a plan misses by less than `qp_tol`·(1 + the magnitudes of its terms)
+    /// is rounding and not priced.
     pub qp_tol: f64,
     /// Maximum interior-point iterations per QP. Default 50.
     pub qp_max_iter: u32,

@@ -117,7 +117,11 @@
 //!   Clarabel 0.11 has no warm start.
 //! * **QP accuracy.** `qp_tol` (default 1e-8) bounds each row's primal residual
 //!   relative to that row and the duality gap relative to the whole cost: the
-//!   exact L1 penalties turn a residual r into up to ρ·r of V_N.
+//!   exact L1 penalties turn a residual r into up to ρ·r of V_N. The same
+//!   tolerance is the dead zone of V_N's L1 terms: the controller evaluates V_N
+//!   on the plan re-simulated from the QP's inputs, and a row that plan misses by
+//!   less than `qp_tol`·(1 + its terms' magnitudes) is rounding, not priced
+//!   ([`problem::Problem::cost`]).
 //! * **Deadline.** Each backend checks the deadline once per interior-point
 //!   iteration (Clarabel through its termination callback: its `time_limit`
 //!   counts setup time); no QP is started when the running
