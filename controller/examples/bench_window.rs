@@ -11,6 +11,7 @@
 //! more, the wall time per step (the first cycle dropped, then the least and the
 //! median over the others). `NH` sets the horizon (50), `REPS` the cycles (2),
 //! `OBS` the spheres (2; `OBS=0`: the take-off recorded and replayed without obstacles),
+//! `SQP` the SQP iterations per step (1, as the bench; the scenario's default is 3),
 //! `PER=1` prints every step of the last cycle, `RUST_LOG=controller=trace`
 //! the solver's iterations (stderr). Under callgrind
 //! (`--toggle-collect='*Controller::step*'`) a run with `REPS=2` minus one with
@@ -59,7 +60,7 @@ fn main() -> anyhow::Result<()> {
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/uav_cluttered.toml");
     let mut s = Scenario::load(&path).with_context(|| format!("{}", path.display()))?;
     s.controller.horizon = horizon;
-    s.controller.solver.max_sqp_iters = 1;
+    s.controller.solver.max_sqp_iters = env_usize("SQP", 1, 1)? as u32;
     s.validate().context("scenario with the horizon changed")?;
     let target = s.controller.target.clone();
     // the recorded states, on the linear prediction model (as the bench)

@@ -86,6 +86,12 @@ pub struct StepOutcome {
     pub cost_soft: f64,
     /// V_N of the warm-start candidate.
     pub cost_candidate: f64,
+    /// Avoidance cost of the warm-start candidate (the part of `cost_candidate`
+    /// that `cost_avoid` is to be compared with).
+    pub cost_candidate_avoid: f64,
+    /// Line-search trials of unconverged QPs (deadline, iteration cap) that
+    /// lowered V_N but raised the avoidance cost, and were not taken.
+    pub refused_trials: u32,
     /// Artificial steady output y_a (absolute, ny).
     pub y_a: Vec<f64>,
     /// Artificial steady state x_a (absolute, nx).
@@ -247,6 +253,8 @@ impl Controller {
             cost_avoid: 0.0,
             cost_soft: 0.0,
             cost_candidate: f64::INFINITY,
+            cost_candidate_avoid: f64::INFINITY,
+            refused_trials: 0,
             y_a: vec![0.0; d.ny],
             x_a: vec![0.0; d.nx],
             u_a: vec![0.0; d.nu],
@@ -537,6 +545,7 @@ impl Controller {
         let mut sqp_iters = 0u32;
         let mut qp_iters = 0u32;
         let mut qp_converged = 0u32;
+        let mut refused = 0u32;
         let mut improved = false;
         let mut converged = false;
         let mut last_qp = None;
@@ -601,7 +610,14 @@ impl Controller {
             for _ in 0..8 {
                 blend(&self.cur, &self.qpp, alpha, &mut self.trial);
                 let v = self.pb.cost(&self.trial, &self.sensed);
-                if v.total() < v_cur.total() {
+                // A QP cut short (deadline, iteration cap) hands on an unconverged
+                // iterate, whose plan may buy tracking with clearance: it is taken
+                // only if it does not raise the avoidance cost as well, so a step
+                // that ends at its budget never moves the plan deeper into the
+                // sensed regions (crate docs, "Unconverged QPs").
+                if v.total() < v_cur.total() && !res.status.converged() && v.avoid > v_cur.avoid {
+                    refused += 1;
+                } else if v.total() < v_cur.total() {
                     accepted = Some(v);
                     break;
                 }
@@ -686,6 +702,8 @@ impl Controller {
         self.out.cost_avoid = v_cur.avoid;
         self.out.cost_soft = v_cur.soft;
         self.out.cost_candidate = v_cand.total();
+        self.out.cost_candidate_avoid = v_cand.avoid;
+        self.out.refused_trials = refused;
         self.out.slack_active = v_cur.slack_active;
         self.out.n_regions = self.pb.n_regions(&self.sensed);
         self.out.last_qp = last_qp;

@@ -130,6 +130,17 @@
 //!   [`Status::DeadlineFallback`]) or, when no valid plan exists, the steady
 //!   input u_a of the current artificial point ([`Status::SafeStop`]).
 //!   Non-finite solver output is rejected.
+//! * **Unconverged QPs.** A QP cut short (deadline, iteration cap) hands on its
+//!   best iterate, whose plan may lower V_N by buying tracking with clearance:
+//!   the line search takes such a plan only if it does not raise the avoidance
+//!   cost Σμ_i F as well, so a step that ends at its budget never leaves the
+//!   plan deeper in the sensed regions than the one it replaces (refusals:
+//!   [`StepOutcome::refused_trials`]; test
+//!   `unconverged_plans_never_raise_the_avoidance_cost`). Converged QPs keep the
+//!   plain V_N line search, the paper's trade-off. This bounds what a cut
+//!   solve can do, not what the candidate it falls back to does: in realtime
+//!   at N = 125–150 (6 ms budget), where the take-off QPs do not fit and new
+//!   spheres appear on the plan, runs still collide (README, "Measured numbers").
 //! * **QP backend** behind [`qp::QpSolver`], variables ordered stage by stage
 //!   ([`qp::Layout`]): `structured` (default; a Riccati recursion over the
 //!   stage blocks with a block-tridiagonal-arrow LDLᵀ as its fallback,

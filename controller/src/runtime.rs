@@ -55,6 +55,9 @@ pub struct Counters {
     pub safe_stops: u64,
     /// Steps where a soft-constraint slack was active.
     pub slack_steps: u64,
+    /// Steps in which a plan of an unconverged QP was refused because it lowered
+    /// V_N only by raising the avoidance cost ([`crate::StepOutcome::refused_trials`]).
+    pub clearance_refusals: u64,
     /// Times a plant (re)started its sequence at 0 while the controller ran.
     pub plant_restarts: u64,
 }
@@ -391,6 +394,9 @@ impl Runtime {
                 Status::IterationLimit => self.counters.iteration_limits += 1,
                 Status::DeadlineFallback => self.counters.fallbacks += 1,
                 Status::SafeStop => self.counters.safe_stops += 1,
+            }
+            if out.refused_trials > 0 {
+                self.counters.clearance_refusals += 1;
             }
             if out.slack_active {
                 self.counters.slack_steps += 1;

@@ -503,3 +503,47 @@ fn dropped_sign_rows_are_redundant() {
         "{checked} QPs, {active} with a penalty"
     );
 }
+
+/// A QP cut short (deadline or iteration cap) hands on an unconverged iterate,
+/// whose plan replaces the current one only if it lowers V_N without raising
+/// the avoidance cost. On the UAV take-off towards two spheres at N = 150 (the
+/// horizon whose plans reach them) with every QP capped at 16 interior-point
+/// iterations (Clarabel with `qp_max_iter = 16`: the QPs end `MaxIterations`;
+/// the structured backend takes at least 60), trials that would have gone
+/// deeper into the spheres occur and are refused, and no step ends with a plan
+/// whose avoidance cost exceeds its candidate's, while the capped QPs still
+/// improve plans.
+#[test]
+fn unconverged_plans_never_raise_the_avoidance_cost() {
+    let Some(mut s) = uav_or_skip() else {
+        return;
+    };
+    s.controller.horizon = 150;
+    s.controller.solver.qp_backend = QpBackend::Clarabel;
+    s.controller.solver.qp_max_iter = 16;
+    s.validate().unwrap();
+    let target = s.controller.target.clone();
+    let mut ctl = Controller::from_scenario(&s).unwrap();
+    let d = ctl.design().clone();
+    let mut x = s.plant.x0.clone();
+    let (mut refused, mut unconverged, mut moved) = (0, 0, 0);
+    for _ in 0..40 {
+        let obs = controller::penalty::spheres_ahead(2, &x, &target);
+        let out = ctl.step(&x, &obs, &target, Duration::from_secs(30)).clone();
+        assert!(out.cost <= out.cost_candidate);
+        assert!(
+            out.cost_avoid <= out.cost_candidate_avoid,
+            "{:?}: avoidance cost {} above the candidate's {}",
+            out.last_qp,
+            out.cost_avoid,
+            out.cost_candidate_avoid
+        );
+        refused += out.refused_trials;
+        unconverged += usize::from(matches!(out.last_qp, Some(QpStatus::MaxIterations)));
+        moved += usize::from(out.cost < out.cost_candidate);
+        x = d.predict(&x, &out.u);
+    }
+    eprintln!("{refused} trials refused, {unconverged} steps ending unconverged, {moved} moved");
+    assert!(refused > 0, "no trial went deeper: the test shows nothing");
+    assert!(unconverged > 0 && moved > 0);
+}
