@@ -646,7 +646,8 @@ pub struct SolverConfig {
     /// that a plan misses by less than `qp_tol`·(1 + the magnitudes of its terms)
     /// is rounding and not priced.
     pub qp_tol: f64,
-    /// Maximum interior-point iterations per QP. Default 50.
+    /// Maximum interior-point iterations per QP. Default 50. The `structured`
+    /// backend takes at least 60; the deadline bounds every QP's time either way.
     pub qp_max_iter: u32,
     /// Warm start each QP from the last interior-point solution (previous SQP
     /// iteration or previous step), with re-centred slacks and multipliers.

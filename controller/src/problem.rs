@@ -910,13 +910,14 @@ impl Problem {
     /// bound, general row, terminal constraint) beyond a dead zone: v_i = max(0,
     /// r_i − τ(1 + m_i)), with r_i the row's residual, m_i the sum of the magnitudes
     /// of its terms (|x_j| for a state bound) and τ = [`Problem::soft_tol`]
-    /// (`qp_tol`, about the tolerance within which the QP itself counts a row as met). Without it, V_N near a set point is
-    /// rounding: the plan is re-simulated from the QP's inputs, so x(N) misses x_a by
-    /// the QP's dynamics residuals carried through N steps, about 1e-12 per row at
-    /// N = 150, which ρ = 1e6 turns into 1e-5 of a V_N whose real part is 1e-9. The
-    /// SQP loop then chased that noise: on the replayed N = 150 UAV flight 1962 hover
-    /// steps ran all 3 QPs (line searches cut to α = 1/32) and ended
-    /// `iteration_limit`; with the dead zone none does (p90 step 0.89 → 0.49 ms).
+    /// (`qp_tol`, about the tolerance within which the QP itself counts a row as
+    /// met). Without it, V_N near a set point is rounding: the plan is re-simulated
+    /// from the QP's inputs, so x(N) misses x_a by the QP's dynamics residuals
+    /// carried through N steps, about 1e-12 per row at N = 150, which ρ = 1e6 turns
+    /// into 1e-5 of a V_N whose real part is 1e-9. The SQP loop then chased that
+    /// noise: on the replayed N = 150 UAV flight 1962 hover steps ran all 3 QPs
+    /// (line searches cut to α = 1/32) and ended `iteration_limit`; with the dead
+    /// zone none does (p90 step 0.89 → 0.49 ms).
     pub fn cost(&self, plan: &Plan, sensed: &[Option<KeepOut>]) -> CostParts {
         let d = &self.design;
         let (nx, nu, nth, n) = (d.nx, d.nu, d.ntheta, d.horizon);
