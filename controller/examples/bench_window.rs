@@ -17,6 +17,8 @@
 //! (`--toggle-collect='*Controller::step*'`) a run with `REPS=2` minus one with
 //! `REPS=1` is one cycle's instruction count (the recording pass counts too).
 
+use std::fmt::Write as _;
+use std::io::Write as _;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -81,6 +83,9 @@ fn main() -> anyhow::Result<()> {
     let mut ctl = Controller::from_scenario(&s)?;
     let mut times = Vec::with_capacity(reps);
     let mut facts = 0u64;
+    // the report is written once at the end: no output inside the timed cycles,
+    // and a closed stdout (piped into `head`) ends the program quietly
+    let mut report = String::new();
     for r in 0..reps {
         ctl.reset();
         let last = r + 1 == reps;
@@ -90,26 +95,33 @@ fn main() -> anyhow::Result<()> {
             if last {
                 facts += u64::from(o.qp_iters);
                 if per_step {
-                    println!("step {k}: {} factorisations, {:?}", o.qp_iters, o.status);
+                    writeln!(
+                        report,
+                        "step {k}: {} factorisations, {:?}",
+                        o.qp_iters, o.status
+                    )?;
                 }
             }
         }
         times.push(t0.elapsed().as_secs_f64() * 1e3 / STEPS as f64);
     }
-    print!(
+    write!(
+        report,
         "N = {horizon}: {:.2} factorisations per step",
         facts as f64 / STEPS as f64
-    );
+    )?;
     if times.len() >= 3 {
         let mut t = times[1..].to_vec();
         t.sort_by(f64::total_cmp);
-        print!(
+        write!(
+            report,
             "; {:.3} ms per step at least, {:.3} median ({} cycles)",
             t[0],
             t[t.len() / 2],
             t.len()
-        );
+        )?;
     }
-    println!();
+    writeln!(report)?;
+    let _ = std::io::stdout().write_all(report.as_bytes());
     Ok(())
 }
