@@ -615,11 +615,12 @@ impl Controller {
                 // only if it does not raise the avoidance cost as well, so a step
                 // that ends at its budget never moves the plan deeper into the
                 // sensed regions (crate docs, "Unconverged QPs").
-                if v.total() < v_cur.total() && !res.status.converged() && v.avoid > v_cur.avoid {
+                if v.total() < v_cur.total() {
+                    if res.status.converged() || v.avoid <= v_cur.avoid {
+                        accepted = Some(v);
+                        break;
+                    }
                     refused += 1;
-                } else if v.total() < v_cur.total() {
-                    accepted = Some(v);
-                    break;
                 }
                 alpha *= 0.5;
             }

@@ -1246,16 +1246,23 @@ impl Problem {
 mod tests {
     use super::{Plan, diagonal_of, quad, quad_w};
 
+    /// A scenario of `scenarios/` and its controller.
+    fn scenario_controller(name: &str) -> (common::scenario::Scenario, crate::Controller) {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(name);
+        let s = common::scenario::Scenario::load(path).expect("scenario");
+        let ctl = crate::Controller::from_scenario(&s).expect("design");
+        (s, ctl)
+    }
+
     /// The exact-penalty term's dead zone: on the UAV design (terminal equality
     /// x(N) = x_a, state bounds), a plan at the steady state costs nothing; moving
     /// x(N) or a state past its bound by rounding-sized amounts costs nothing
     /// either, and by 1e-5 costs ρ·(1e-5 − τ(1 + m)), m the row's magnitude.
     #[test]
     fn soft_term_prices_violations_beyond_the_qp_tolerance() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../scenarios/uav_cluttered.toml");
-        let s = common::scenario::Scenario::load(path).expect("scenario");
-        let ctl = crate::Controller::from_scenario(&s).expect("design");
+        let (s, ctl) = scenario_controller("uav_cluttered.toml");
         let pb = ctl.problem();
         let d = &pb.design;
         let (nx, n) = (d.nx, d.horizon);
@@ -1310,11 +1317,7 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
         for name in ["ball_plate_t1.toml", "uav_cluttered.toml"] {
-            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../scenarios")
-                .join(name);
-            let s = common::scenario::Scenario::load(path).expect("scenario");
-            let ctl = crate::Controller::from_scenario(&s).expect("design");
+            let (_, ctl) = scenario_controller(name);
             let pb = ctl.problem();
             let d = &pb.design;
             let (nx, nu, n) = (d.nx, d.nu, d.horizon);
