@@ -4,9 +4,17 @@
 //! * UAV (N = 50, 12 states, 4 inputs) with 0, 2 and 8 sphere obstacles, warm
 //!   (default 3 SQP iterations, and 1 QP per step) and cold;
 //! * UAV with 2 obstacles at N = 25, 50, 100, 150, and without obstacles at
-//!   N = 50 and 150 (the spheres sit where only the longer horizons reach them,
-//!   so that pair separates the cost of the horizon from that of its QPs'
-//!   extra active-set changes).
+//!   N = 50 and 150 (the spheres are placed anew 3 m ahead of every step's state,
+//!   where only the longer horizons' plans reach them: the N = 50 plans never
+//!   touch them, the N = 150 plans in 57 of the 60 steps, so that pair separates
+//!   the cost of the horizon from that of its QPs' extra active-set changes);
+//! * UAV at N = 50 and 150 with the 2 spheres fixed in the world 2 m ahead of the
+//!   start (in steps of 0.5 m the closest placement with the start outside both:
+//!   0.05 m from the lower one), whole steps (the scenario's SQP iterations) and
+//!   one QP per step (`uav_contact_*`): the plans of both horizons touch them
+//!   (with 3 SQP iterations the N = 150 plans from the first step, the N = 50
+//!   plans from step 26: 60 and 34 of the 60 steps), so the pair compares QPs of
+//!   one kind (issue 11's "cost grows linearly in N").
 //!
 //! Before the criterion runs, a plain timing pass prints median / p99 wall
 //! clock, SQP iteration and factorisation counts per step over a recorded closed loop
@@ -76,12 +84,25 @@ struct Case {
 impl Case {
     fn new(s: &Scenario, n_obs: usize, steps: usize, cold: bool) -> Case {
         let f = spheres_ahead(n_obs);
-        let states = record_states(s, steps, &|x, t| if n_obs == 0 { vec![] } else { f(x, t) });
+        Case::with_obstacles(
+            s,
+            &|x, t| if n_obs == 0 { vec![] } else { f(x, t) },
+            steps,
+            cold,
+        )
+    }
+    /// The window with `n_obs` spheres fixed in the world, `ahead` metres ahead of
+    /// the start towards the target.
+    fn fixed_spheres(s: &Scenario, n_obs: usize, ahead: f64, steps: usize) -> Case {
+        let start = s.plant.x0.clone();
+        let set =
+            controller::penalty::spheres_at_distance(n_obs, &start, &s.controller.target, ahead);
+        Case::with_obstacles(s, &|_, _| set.clone(), steps, false)
+    }
+    fn with_obstacles(s: &Scenario, f: &ObstacleFn<'_>, steps: usize, cold: bool) -> Case {
+        let states = record_states(s, steps, f);
         let target = s.controller.target.clone();
-        let obs = states
-            .iter()
-            .map(|x| if n_obs == 0 { vec![] } else { f(x, &target) })
-            .collect();
+        let obs = states.iter().map(|x| f(x, &target)).collect();
         Case {
             ctl: Controller::from_scenario(s).unwrap(),
             states,
@@ -188,6 +209,19 @@ fn benches(c: &mut Criterion) {
         let mut case = Case::new(&s, n_obs, 60, false);
         summary(&label, &mut case, n_sum / 4);
         g.bench_function(&label, |b| b.iter(|| case.step()));
+    }
+    // N-scaling on QPs of one kind: 2 spheres fixed 2 m ahead of the start, which
+    // the plans of both horizons touch
+    for (tag, sqp) in [("", uav.controller.solver.max_sqp_iters), ("_1qp", 1)] {
+        for n in [50usize, 150] {
+            let mut s = uav.clone();
+            s.controller.horizon = n;
+            s.controller.solver.max_sqp_iters = sqp;
+            let label = format!("uav_contact{tag}_N{n}");
+            let mut case = Case::fixed_spheres(&s, 2, 2.0, 60);
+            summary(&label, &mut case, n_sum / 4);
+            g.bench_function(&label, |b| b.iter(|| case.step()));
+        }
     }
     g.finish();
 }

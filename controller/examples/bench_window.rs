@@ -3,6 +3,17 @@
 //! steps replayed in cycles with a cold start at each cycle's first step, as the
 //! bench does (issue 11: "N = 150 within 3.5× the N = 50 time").
 //!
+//! Two kinds of sphere sets. `SPHERES=moving` (the default, the bench's
+//! `uav_obs2_1qp_N*`): at every step the spheres are placed anew `AHEAD` metres
+//! (3) ahead of that step's state, so they retreat with the UAV; only plans that
+//! reach `AHEAD` − 2 m ever touch them (at N = 150, not at N = 50).
+//! `SPHERES=static` (the bench's `uav_contact_*` with `AHEAD=2`): placed once,
+//! `AHEAD` metres ahead of the start, and fixed in the world as a sensed
+//! obstacle is. With `AHEAD=2` the plans of both horizons touch them (at N = 150
+//! from the first step, at N = 50 from step 26 with 3 SQP iterations), so the
+//! two horizons solve QPs of one kind. The report counts the steps whose plan
+//! pays the avoidance penalty.
+//!
 //! ```text
 //! NH=150 REPS=12 cargo run --release -p controller --example bench_window
 //! ```
@@ -12,6 +23,7 @@
 //! median over the others). `NH` sets the horizon (50), `REPS` the cycles (2),
 //! `OBS` the spheres (2; `OBS=0`: the take-off recorded and replayed without obstacles),
 //! `SQP` the SQP iterations per step (1, as the bench; the scenario's default is 3),
+//! `SPHERES` and `AHEAD` the spheres (above), `STEPS` the recorded steps (60),
 //! `PER=1` prints every step of the last cycle, `RUST_LOG=controller=trace`
 //! the solver's iterations (stderr). Under callgrind
 //! (`--toggle-collect='*Controller::step*'`) a run with `REPS=2` minus one with
@@ -24,11 +36,12 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use common::scenario::Scenario;
 use controller::Controller;
-use controller::penalty::spheres_ahead;
+use controller::penalty::spheres_at_distance;
 
-/// The bench's sphere count and recorded steps.
+/// The bench's sphere count, recorded steps and sphere distance (m).
 const OBSTACLES: usize = 2;
 const STEPS: usize = 60;
+const AHEAD: f64 = 3.0;
 /// A budget no step reaches (counts must not depend on the timing, even under
 /// valgrind).
 const BUDGET: Duration = Duration::from_secs(1000);
@@ -58,6 +71,19 @@ fn main() -> anyhow::Result<()> {
     let n_obs = env_usize("OBS", OBSTACLES, 0)?;
     let reps = env_usize("REPS", 2, 1)?;
     let per_step = std::env::var("PER").is_ok();
+    let steps = env_usize("STEPS", STEPS, 1)?;
+    let fixed = match std::env::var("SPHERES").as_deref() {
+        Err(_) | Ok("moving") => false,
+        Ok("static") => true,
+        Ok(v) => bail!("SPHERES = {v:?}: expected \"moving\" or \"static\""),
+    };
+    let ahead = match std::env::var("AHEAD") {
+        Err(_) => AHEAD,
+        Ok(v) => match v.parse::<f64>() {
+            Ok(a) if a.is_finite() && a >= 0.0 => a,
+            _ => bail!("AHEAD = {v:?}: expected a distance in metres (≥ 0)"),
+        },
+    };
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/uav_cluttered.toml");
     let mut s = Scenario::load(&path).with_context(|| format!("{}", path.display()))?;
@@ -69,20 +95,22 @@ fn main() -> anyhow::Result<()> {
     let mut ctl = Controller::from_scenario(&s)?;
     let design = ctl.design().clone();
     let mut x = s.plant.x0.clone();
-    let mut states = Vec::with_capacity(STEPS);
-    for _ in 0..STEPS {
+    let start = x.clone();
+    let spheres =
+        |x: &[f64]| spheres_at_distance(n_obs, if fixed { &start } else { x }, &target, ahead);
+    let mut states = Vec::with_capacity(steps);
+    for _ in 0..steps {
         states.push(x.clone());
-        let obs = spheres_ahead(n_obs, &x, &target);
+        let obs = spheres(&x);
         let u = ctl.step(&x, &obs, &target, BUDGET).u.clone();
         x = design.predict(&x, &u);
     }
-    let obstacles: Vec<_> = states
-        .iter()
-        .map(|x| spheres_ahead(n_obs, x, &target))
-        .collect();
+    let obstacles: Vec<_> = states.iter().map(|x| spheres(x)).collect();
     let mut ctl = Controller::from_scenario(&s)?;
     let mut times = Vec::with_capacity(reps);
     let mut facts = 0u64;
+    // steps of the last cycle whose plan pays the avoidance penalty (touches a sphere)
+    let mut touching = 0usize;
     // the report is written once at the end: no output inside the timed cycles,
     // and a closed stdout (piped into `head`) ends the program quietly
     let mut report = String::new();
@@ -94,21 +122,22 @@ fn main() -> anyhow::Result<()> {
             let o = ctl.step(x, obs, &target, BUDGET);
             if last {
                 facts += u64::from(o.qp_iters);
+                touching += usize::from(o.cost_avoid > 0.0);
                 if per_step {
                     writeln!(
                         report,
-                        "step {k}: {} factorisations, {:?}",
-                        o.qp_iters, o.status
+                        "step {k}: {} factorisations, {:?}, avoidance cost {:.3e}",
+                        o.qp_iters, o.status, o.cost_avoid
                     )?;
                 }
             }
         }
-        times.push(t0.elapsed().as_secs_f64() * 1e3 / STEPS as f64);
+        times.push(t0.elapsed().as_secs_f64() * 1e3 / steps as f64);
     }
     write!(
         report,
-        "N = {horizon}: {:.2} factorisations per step",
-        facts as f64 / STEPS as f64
+        "N = {horizon}: {:.2} factorisations per step, avoidance active in {touching} of {steps} steps",
+        facts as f64 / steps as f64
     )?;
     if times.len() >= 3 {
         let mut t = times[1..].to_vec();

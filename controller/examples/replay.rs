@@ -16,7 +16,9 @@
 //! step, SQP iterations and factorisations (`QpOutcome::iterations`: interior-point
 //! iterations, plus the structured backend's active-set factorisations), how many
 //! steps used 1, 2 or 3 QPs,
-//! then the backend's counters ([`controller::qp::SolverCounters`]).
+//! then the backend's counters ([`controller::qp::SolverCounters`]), the
+//! factorisations' percentiles and how many steps ended with each status (with a
+//! budget, `REPLAY_BUDGET_S`, the steps cut by the deadline).
 //! `TRACE_AT=SEQ` prints the solver's trace (every interior-point iteration) for
 //! the step with that sequence number; `REPLAY_FROM=K` skips the first K samples
 //! (the controller then starts cold there); `REPLAY_STEPS=K` stops after K steps;
@@ -216,6 +218,17 @@ fn main() -> anyhow::Result<()> {
         qi(0.99),
         it[n - 1]
     );
+    let mut by_status: Vec<(String, usize)> = Vec::new();
+    for st in &steps {
+        let name = format!("{:?}", st.4);
+        match by_status.iter_mut().find(|e| e.0 == name) {
+            Some(e) => e.1 += 1,
+            None => by_status.push((name, 1)),
+        }
+    }
+    by_status.sort();
+    let list: Vec<String> = by_status.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    outln!("[replay] step statuses: {}", list.join(", "));
     if let Some(k) = std::env::var("REPLAY_WORST")
         .ok()
         .and_then(|v| v.parse::<usize>().ok())

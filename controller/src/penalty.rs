@@ -227,7 +227,19 @@ pub fn pow_eps(v: f64, eps2: bool) -> f64 {
 /// Synthetic sensed obstacles for tests and benchmarks: `n` spheres of radius 2 m
 /// about 3 m ahead of the position `x[0..3]`, towards the target position `t[0..3]`,
 /// spread on a 1.5 m ring across the direction of travel (one sphere: on the line).
+/// [`spheres_at_distance`] with 3 m.
 pub fn spheres_ahead(n: usize, x: &[f64], t: &[f64]) -> Vec<common::msg::Obstacle> {
+    spheres_at_distance(n, x, t, 3.0)
+}
+
+/// As [`spheres_ahead`], with the centres `ahead` metres from `x[0..3]` along the
+/// direction to `t[0..3]` (before the ring's 1.5 m offset across it).
+pub fn spheres_at_distance(
+    n: usize,
+    x: &[f64],
+    t: &[f64],
+    ahead: f64,
+) -> Vec<common::msg::Obstacle> {
     let mut dir = [t[0] - x[0], t[1] - x[1], t[2] - x[2]];
     let l = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2])
         .sqrt()
@@ -241,12 +253,61 @@ pub fn spheres_ahead(n: usize, x: &[f64], t: &[f64]) -> Vec<common::msg::Obstacl
             let lat = if n == 1 { 0.0 } else { 1.5 };
             common::msg::Obstacle::sphere(
                 [
-                    x[0] + 3.0 * dir[0] - lat * a.sin() * dir[1],
-                    x[1] + 3.0 * dir[1] + lat * a.sin() * dir[0],
-                    x[2] + 3.0 * dir[2] + lat * a.cos(),
+                    x[0] + ahead * dir[0] - lat * a.sin() * dir[1],
+                    x[1] + ahead * dir[1] + lat * a.sin() * dir[0],
+                    x[2] + ahead * dir[2] + lat * a.cos(),
                 ],
                 2.0,
             )
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Distances from the UAV scenario's start to the two centres of
+    /// [`spheres_at_distance`] (radius 2 m), against a hand computation.
+    fn start_distances(ahead: f64) -> Vec<f64> {
+        let (x, t) = ([-17.0, -12.0, 0.0], [18.75, 8.0, 15.0]);
+        spheres_at_distance(2, &x, &t, ahead)
+            .iter()
+            .map(|o| {
+                assert_eq!(o.radius, 2.0);
+                (0..3)
+                    .map(|i| (o.center[i] - x[i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .collect()
+    }
+
+    /// The benches' placements: `spheres_ahead` is the 3 m one; the pair sits
+    /// ±1.5 m in z off the line of travel d (d_z = 15 / 43.62), so the centres lie
+    /// √(a² + 2.25 ± 3a·d_z) from the start. At a = 2 m the start is outside both
+    /// (2.046 m from the lower centre), at 1.5 m inside the lower one (1.718 m):
+    /// 2 m is the closest placement in steps of 0.5 m with the start outside both.
+    #[test]
+    fn sphere_pair_distances_from_the_start() {
+        let dz = 15.0 / (35.75f64 * 35.75 + 20.0 * 20.0 + 15.0 * 15.0).sqrt();
+        for a in [1.5, 2.0, 3.0] {
+            let d = start_distances(a);
+            let want = [
+                (a * a + 2.25 + 3.0 * a * dz).sqrt(),
+                (a * a + 2.25 - 3.0 * a * dz).sqrt(),
+            ];
+            for (got, want) in d.iter().zip(want) {
+                assert!((got - want).abs() < 1e-12, "a = {a}: {got} against {want}");
+            }
+        }
+        assert!(start_distances(2.0).iter().all(|&r| r > 2.0));
+        assert!(start_distances(1.5).iter().any(|&r| r < 2.0));
+        let (x, t) = ([-17.0, -12.0, 0.0], [18.75, 8.0, 15.0]);
+        let a = spheres_ahead(2, &x, &t);
+        let b = spheres_at_distance(2, &x, &t, 3.0);
+        for (p, q) in a.iter().zip(&b) {
+            assert_eq!(p.center, q.center);
+        }
+    }
 }
