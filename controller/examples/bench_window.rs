@@ -20,7 +20,8 @@
 //!
 //! Prints the factorisations per step of the last cycle and, with 3 cycles or
 //! more, the wall time per step (the first cycle dropped, then the least and the
-//! median over the others). `NH` sets the horizon (50), `REPS` the cycles (2),
+//! median over the others); with 2 or more, the percentiles of the single steps'
+//! wall times over the cycles after the first. `NH` sets the horizon (50), `REPS` the cycles (2),
 //! `OBS` the spheres (2; `OBS=0`: the take-off recorded and replayed without obstacles),
 //! `SQP` the SQP iterations per step (1, as the bench; the scenario's default is 3),
 //! `SPHERES` and `AHEAD` the spheres (above), `STEPS` the recorded steps (60),
@@ -108,6 +109,8 @@ fn main() -> anyhow::Result<()> {
     let obstacles: Vec<_> = states.iter().map(|x| spheres(x)).collect();
     let mut ctl = Controller::from_scenario(&s)?;
     let mut times = Vec::with_capacity(reps);
+    // every step's wall time in the cycles after the first (for the percentiles)
+    let mut step_ms = Vec::with_capacity(steps * reps.saturating_sub(1));
     let mut facts = 0u64;
     // steps of the last cycle whose plan pays the avoidance penalty (touches a sphere)
     let mut touching = 0usize;
@@ -119,7 +122,11 @@ fn main() -> anyhow::Result<()> {
         let last = r + 1 == reps;
         let t0 = Instant::now();
         for (k, (x, obs)) in states.iter().zip(&obstacles).enumerate() {
+            let ts = Instant::now();
             let o = ctl.step(x, obs, &target, BUDGET);
+            if r > 0 {
+                step_ms.push(ts.elapsed().as_secs_f64() * 1e3);
+            }
             if last {
                 facts += u64::from(o.qp_iters);
                 touching += usize::from(o.cost_avoid > 0.0);
@@ -148,6 +155,17 @@ fn main() -> anyhow::Result<()> {
             t[0],
             t[t.len() / 2],
             t.len()
+        )?;
+    }
+    if !step_ms.is_empty() {
+        step_ms.sort_by(f64::total_cmp);
+        let q = |p: f64| step_ms[((step_ms.len() - 1) as f64 * p).round() as usize];
+        write!(
+            report,
+            "; steps p50 / p99 / max {:.3} / {:.3} / {:.3} ms",
+            q(0.5),
+            q(0.99),
+            q(1.0)
         )?;
     }
     writeln!(report)?;
