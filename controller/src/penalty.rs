@@ -267,11 +267,19 @@ pub fn spheres_at_distance(
 mod tests {
     use super::*;
 
-    /// Distances from the UAV scenario's start to the two centres of
-    /// [`spheres_at_distance`] (radius 2 m), against a hand computation.
-    fn start_distances(ahead: f64) -> Vec<f64> {
-        let (x, t) = ([-17.0, -12.0, 0.0], [18.75, 8.0, 15.0]);
-        spheres_at_distance(2, &x, &t, ahead)
+    /// The default UAV scenario's start position and target position.
+    fn start_and_target() -> ([f64; 3], [f64; 3]) {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios/uav_cluttered.toml");
+        let s = common::scenario::Scenario::load(&p).expect("the UAV scenario loads");
+        let (x, t) = (&s.plant.x0, &s.controller.target);
+        ([x[0], x[1], x[2]], [t[0], t[1], t[2]])
+    }
+
+    /// Distances from `x` to the two centres of [`spheres_at_distance`] (radius
+    /// 2 m).
+    fn centre_distances(x: &[f64; 3], t: &[f64; 3], ahead: f64) -> Vec<f64> {
+        spheres_at_distance(2, x, t, ahead)
             .iter()
             .map(|o| {
                 assert_eq!(o.radius, 2.0);
@@ -283,29 +291,33 @@ mod tests {
             .collect()
     }
 
-    /// The benches' placements: `spheres_ahead` is the 3 m one; the pair sits
-    /// ±1.5 m in z off the line of travel d (d_z = 15 / 43.62), so the centres lie
-    /// √(a² + 2.25 ± 3a·d_z) from the start. At a = 2 m the start is outside both
-    /// (2.046 m from the lower centre), at 1.5 m inside the lower one (1.718 m):
-    /// 2 m is the closest placement in steps of 0.5 m with the start outside both.
+    /// The benches' placements from the UAV scenario's start: the pair sits
+    /// ±1.5 m in z off the line of travel d, so its centres lie
+    /// √(a² + 2.25 ± 3a·d_z) from the start (a hand computation). At a = 2 m the
+    /// start is outside both spheres (2.046 m from the lower centre), at 1.5 m
+    /// inside the lower one (1.718 m): 2 m is the closest placement in steps of
+    /// 0.5 m with the start outside both (`benches/controller_step.rs`,
+    /// `uav_contact_*`). `spheres_ahead` is the 3 m placement.
     #[test]
     fn sphere_pair_distances_from_the_start() {
-        let dz = 15.0 / (35.75f64 * 35.75 + 20.0 * 20.0 + 15.0 * 15.0).sqrt();
+        let (x, t) = start_and_target();
+        let d: Vec<f64> = (0..3).map(|i| t[i] - x[i]).collect();
+        let dz = d[2] / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         for a in [1.5, 2.0, 3.0] {
-            let d = start_distances(a);
+            let got = centre_distances(&x, &t, a);
             let want = [
                 (a * a + 2.25 + 3.0 * a * dz).sqrt(),
                 (a * a + 2.25 - 3.0 * a * dz).sqrt(),
             ];
-            for (got, want) in d.iter().zip(want) {
-                assert!((got - want).abs() < 1e-12, "a = {a}: {got} against {want}");
+            for (g, w) in got.iter().zip(want) {
+                assert!((g - w).abs() < 1e-12, "a = {a}: {g} against {w}");
             }
         }
-        assert!(start_distances(2.0).iter().all(|&r| r > 2.0));
-        assert!(start_distances(1.5).iter().any(|&r| r < 2.0));
-        let (x, t) = ([-17.0, -12.0, 0.0], [18.75, 8.0, 15.0]);
+        assert!(centre_distances(&x, &t, 2.0).iter().all(|&r| r > 2.0));
+        assert!(centre_distances(&x, &t, 1.5).iter().any(|&r| r < 2.0));
         let a = spheres_ahead(2, &x, &t);
         let b = spheres_at_distance(2, &x, &t, 3.0);
+        assert_eq!(a.len(), 2);
         for (p, q) in a.iter().zip(&b) {
             assert_eq!(p.center, q.center);
         }
