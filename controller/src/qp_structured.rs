@@ -44,6 +44,27 @@
 //! this saves 1.6 % of the instructions of the first 100 replayed UAV steps. W = λ ⊘ s and 1 ⊘ s
 //! take one division per row and iteration.
 //!
+//! **Separate step lengths.** While the merit (the largest of the relative
+//! residuals and the gap) is above 1e-4 (`StructuredOptions::separate_steps_above`),
+//! the primal variables (z, s) and the dual ones (y, λ) each take their own
+//! fraction-to-the-boundary length α_p and α_d; below it, the shorter one for both.
+//! The primal residual still shrinks by exactly 1 − α_p (A_I dz + ds = −r_i); the
+//! dual one becomes (1 − α_d) r_d + (α_p − α_d) P dz, which the next iteration's
+//! residuals, computed afresh, account for. Found by printing the blocking
+//! component of each ratio test in a crawling N = 150 take-off QP: one pair at a
+//! time (an L1 state-bound row and its slack's sign row, stage after stage) held
+//! both step lengths at 1e-3. Measured (replays without deadlines, factorisations
+//! per step): N = 150 take-off (first 300 steps) 13.65 → 12.49, first 2000 steps
+//! of the N = 150 flight 5.78 → 5.32, of an N = 100 realtime run 1.46 → 1.40;
+//! the N = 50 flight 0.79 either way, ball-on-plate t1 4.08 → 4.10; cold solves
+//! of recorded QPs (test `separate_step_lengths_match_clarabel`) UAV 138 → 128
+//! iterations, ball-on-plate t1 / t2 204 → 192 / 191. Without the merit
+//! threshold, a warm ball-on-plate t2 QP ended 1.3e-6 above Clarabel's objective
+//! (the dual test is relative to the largest data norm); with it at 1e-3, the
+//! polish finished fewer truncated iterates (test
+//! `polish_finishes_late_interior_point_iterates`). The crawl re-centring
+//! (above) still tests the shorter length.
+//!
 //! # Active-set start (warm solves)
 //! Between the QPs of one closed loop the optimal active set rarely changes, and
 //! an interior-point method cannot exploit that: even from the last solution it
@@ -389,6 +410,12 @@ pub struct StructuredOptions {
     /// "Active-set start", partial refactorisation); `false` refactorises all
     /// of them (the second formulation the tests compare against).
     pub partial_refactor: bool,
+    /// Step the primal (z, s) and the dual (y, λ) variables by their own
+    /// fraction-to-the-boundary lengths while the iterate's merit is above this
+    /// (see "Separate step lengths" in the module docs); `None` takes one length
+    /// for both in every iteration (the second formulation the tests compare
+    /// against).
+    pub separate_steps_above: Option<f64>,
 }
 
 impl Default for StructuredOptions {
@@ -402,6 +429,7 @@ impl Default for StructuredOptions {
             reuse_factorisation: true,
             early_flips: true,
             partial_refactor: true,
+            separate_steps_above: Some(SEPARATE_STEPS_ABOVE),
         }
     }
 }
@@ -419,10 +447,14 @@ impl StructuredOptions {
             reuse_factorisation: true,
             early_flips: true,
             partial_refactor: true,
+            separate_steps_above: Some(SEPARATE_STEPS_ABOVE),
         }
     }
 }
 
+/// Merit above which the primal and dual variables take separate step lengths
+/// (module docs, "Separate step lengths").
+const SEPARATE_STEPS_ABOVE: f64 = 1e-4;
 const STATIC_REG: f64 = 1e-11;
 const DYN_EPS: f64 = 1e-13;
 const DYN_DELTA: f64 = 1e-7;
@@ -3823,6 +3855,16 @@ impl QpSolver for StructuredQp {
                 // a cold-started flight by < 1 %).
                 let tau = if self.refine || warm { TAU_LATE } else { TAU };
                 let alpha = (tau * amax).min(1.0);
+                // far from the solution, the primal and the dual variables each go
+                // as far as their own boundary allows (module docs, "Separate step
+                // lengths"); `alpha` (the shorter) still drives the crawl test
+                let (alpha_p, alpha_d) = match self.opt.separate_steps_above {
+                    Some(t) if merit > t => (
+                        (tau * Self::max_step(&self.s, &self.ds, &[], &[])).min(1.0),
+                        (tau * Self::max_step(&[], &[], &self.lam, &self.dl)).min(1.0),
+                    ),
+                    _ => (alpha, alpha),
+                };
                 if cur_best {
                     // keep the current (best) iterate: it becomes best_*, and the next
                     // iterate is written over the old best (the same arithmetic as the
@@ -3832,15 +3874,15 @@ impl QpSolver for StructuredQp {
                     std::mem::swap(&mut self.s, &mut self.best_s);
                     std::mem::swap(&mut self.lam, &mut self.best_l);
                     cur_best = false;
-                    advance(&mut self.z, Some(&self.best_z), &self.dz, alpha, false);
-                    advance(&mut self.y, Some(&self.best_y), &self.dy, alpha, false);
-                    advance(&mut self.s, Some(&self.best_s), &self.ds, alpha, true);
-                    advance(&mut self.lam, Some(&self.best_l), &self.dl, alpha, true);
+                    advance(&mut self.z, Some(&self.best_z), &self.dz, alpha_p, false);
+                    advance(&mut self.y, Some(&self.best_y), &self.dy, alpha_d, false);
+                    advance(&mut self.s, Some(&self.best_s), &self.ds, alpha_p, true);
+                    advance(&mut self.lam, Some(&self.best_l), &self.dl, alpha_d, true);
                 } else {
-                    advance(&mut self.z, None, &self.dz, alpha, false);
-                    advance(&mut self.y, None, &self.dy, alpha, false);
-                    advance(&mut self.s, None, &self.ds, alpha, true);
-                    advance(&mut self.lam, None, &self.dl, alpha, true);
+                    advance(&mut self.z, None, &self.dz, alpha_p, false);
+                    advance(&mut self.y, None, &self.dy, alpha_d, false);
+                    advance(&mut self.s, None, &self.ds, alpha_p, true);
+                    advance(&mut self.lam, None, &self.dl, alpha_d, true);
                 }
                 // A z of the new iterate: A_I dz is in `tm` from `recover`; add A_E dz
                 // (the next residuals then need no product with A; the drift is a
@@ -3849,7 +3891,7 @@ impl QpSolver for StructuredQp {
                     let mut tm = std::mem::take(&mut self.tm);
                     self.rows_mul(0, &self.dz, &mut tm[..self.me]);
                     for (a, t) in self.az.iter_mut().zip(&tm) {
-                        *a += alpha * t;
+                        *a += alpha_p * t;
                     }
                     self.tm = tm;
                 }
@@ -5243,6 +5285,57 @@ mod tests {
             let s = scenario(name);
             let qps = record_qps(&s, 40, 0, 2);
             check_against_clarabel(&qps, name);
+        }
+    }
+
+    /// Separate primal and dual step lengths against one length for both (the
+    /// second formulation), on cold solves, where every QP runs the whole
+    /// interior-point method: recorded closed-loop QPs of the UAV with 8 spheres
+    /// and of both ball-on-plate scenarios, each matching Clarabel to the issue's
+    /// 1e-6 with either setting.
+    #[test]
+    fn separate_step_lengths_match_clarabel() {
+        let cases = [
+            ("uav_cluttered.toml", 24, 8, 4),
+            ("ball_plate_t1.toml", 40, 0, 4),
+            ("ball_plate_t2.toml", 40, 0, 4),
+        ];
+        for (name, steps, n_obs, every) in cases {
+            let qps = record_qps(&scenario(name), steps, n_obs, every);
+            let mut iters = [0u32; 2];
+            for (k, sep) in [StructuredOptions::default().separate_steps_above, None]
+                .into_iter()
+                .enumerate()
+            {
+                let opt = StructuredOptions {
+                    separate_steps_above: sep,
+                    ..StructuredOptions::default()
+                };
+                let mut st = StructuredQp::new(&qps[0], opt).unwrap();
+                for (i, qp) in qps.iter().enumerate() {
+                    let cl = clarabel_optimum(qp);
+                    st.update(qp).unwrap();
+                    st.warm_start_next(false);
+                    let rs = st.solve(None);
+                    assert!(
+                        rs.status.converged(),
+                        "{name} {i} ({sep:?}): {:?}",
+                        rs.status
+                    );
+                    iters[k] += rs.iterations;
+                    let (oc, os) = (qp.objective(cl.solution()), qp.objective(st.solution()));
+                    let rel = (oc - os).abs() / oc.abs().max(1.0);
+                    assert!(rel <= 1e-6, "{name} {i} ({sep:?}): {os} vs {oc} ({rel:e})");
+                    let viol = qp.violation(st.solution());
+                    assert!(viol <= 1e-6, "{name} {i} ({sep:?}): violation {viol:e}");
+                }
+            }
+            eprintln!(
+                "{name}: {} cold QPs, {} iterations with separate step lengths, {} with one",
+                qps.len(),
+                iters[0],
+                iters[1]
+            );
         }
     }
 

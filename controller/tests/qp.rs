@@ -194,6 +194,7 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                             reuse_factorisation: false,
                             early_flips: false,
                             partial_refactor: false,
+                            separate_steps_above: StructuredOptions::default().separate_steps_above,
                         },
                     )
                     .unwrap(),
