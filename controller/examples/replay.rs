@@ -218,15 +218,10 @@ fn main() -> anyhow::Result<()> {
         qi(0.99),
         it[n - 1]
     );
-    let mut by_status: Vec<(String, usize)> = Vec::new();
+    let mut by_status = std::collections::BTreeMap::<String, usize>::new();
     for st in &steps {
-        let name = format!("{:?}", st.4);
-        match by_status.iter_mut().find(|e| e.0 == name) {
-            Some(e) => e.1 += 1,
-            None => by_status.push((name, 1)),
-        }
+        *by_status.entry(format!("{:?}", st.4)).or_default() += 1;
     }
-    by_status.sort();
     let list: Vec<String> = by_status.iter().map(|(k, v)| format!("{k} {v}")).collect();
     outln!("[replay] step statuses: {}", list.join(", "));
     if let Some(k) = std::env::var("REPLAY_WORST")

@@ -3168,12 +3168,17 @@ impl StructuredQp {
 
     /// Largest step in (0, 1] keeping s + α ds ≥ 0 and λ + α dλ ≥ 0.
     fn max_step(s: &[f64], ds: &[f64], l: &[f64], dl: &[f64]) -> f64 {
+        Self::step_to_boundary(s, ds).min(Self::step_to_boundary(l, dl))
+    }
+
+    /// The largest a ≤ 1 with x + a·d ≥ 0 (x > 0).
+    fn step_to_boundary(x: &[f64], d: &[f64]) -> f64 {
         // −x/d < a ⇔ x < a·(−d) for d < 0: divide only when the bound tightens.
         // With x > 0 (s and λ stay positive) and a > 0, x < −a·d already implies
         // d < 0: one test per entry, almost always false, so a branch the CPU
         // predicts (the sign test alone was a coin flip per entry).
         let mut a: f64 = 1.0;
-        for (x, d) in s.iter().zip(ds).chain(l.iter().zip(dl)) {
+        for (x, d) in x.iter().zip(d) {
             if *x < -a * *d {
                 a = a.min(-x / d);
             }
@@ -3844,7 +3849,10 @@ impl QpSolver for StructuredQp {
                 self.build_rhs();
                 self.kkt_solve(self.refine);
                 self.recover();
-                let amax = Self::max_step(&self.s, &self.ds, &self.lam, &self.dl);
+                // the primal and the dual fractions to the boundary, each scanned once
+                let amax_p = Self::step_to_boundary(&self.s, &self.ds);
+                let amax_d = Self::step_to_boundary(&self.lam, &self.dl);
+                let amax = amax_p.min(amax_d);
                 // Fraction to the boundary: 0.99, and 0.9999 in the late iterations, so
                 // that the last steps remove the primal residual (it shrinks by 1 − α)
                 // to far below the tolerance at no extra iteration, and in every
@@ -3859,10 +3867,7 @@ impl QpSolver for StructuredQp {
                 // as far as their own boundary allows (module docs, "Separate step
                 // lengths"); `alpha` (the shorter) still drives the crawl test
                 let (alpha_p, alpha_d) = match self.opt.separate_steps_above {
-                    Some(t) if merit > t => (
-                        (tau * Self::max_step(&self.s, &self.ds, &[], &[])).min(1.0),
-                        (tau * Self::max_step(&[], &[], &self.lam, &self.dl)).min(1.0),
-                    ),
+                    Some(t) if merit > t => ((tau * amax_p).min(1.0), (tau * amax_d).min(1.0)),
                     _ => (alpha, alpha),
                 };
                 if cur_best {
