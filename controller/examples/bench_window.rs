@@ -124,8 +124,9 @@ fn main() -> anyhow::Result<()> {
         for (k, (x, obs)) in states.iter().zip(&obstacles).enumerate() {
             let ts = Instant::now();
             let o = ctl.step(x, obs, &target, BUDGET);
+            let ms = ts.elapsed().as_secs_f64() * 1e3;
             if r > 0 {
-                step_ms.push(ts.elapsed().as_secs_f64() * 1e3);
+                step_ms.push(ms);
             }
             if last {
                 facts += u64::from(o.qp_iters);
@@ -133,8 +134,8 @@ fn main() -> anyhow::Result<()> {
                 if per_step {
                     writeln!(
                         report,
-                        "step {k}: {} factorisations, {:?}, avoidance cost {:.3e}",
-                        o.qp_iters, o.status, o.cost_avoid
+                        "step {k}: {} factorisations, {} SQP, {:?}, avoidance cost {:.3e}, {ms:.3} ms",
+                        o.qp_iters, o.sqp_iters, o.status, o.cost_avoid
                     )?;
                 }
             }

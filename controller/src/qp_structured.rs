@@ -89,6 +89,31 @@
 //!    inactive row violated by more than tol (row-relative) joins. Then
 //!    refactorise, at most 8 factorisations in all.
 //!
+//!    **Limited leaves.** After the first change of guess of a run, a change
+//!    drops at most max(4, the rows the previous change dropped) rows: those
+//!    with the most negative multipliers (`StructuredOptions::leave_cap`,
+//!    `AS_LEAVE_MIN`); joins are not limited. Found in the UAV take-off, whose
+//!    plans saturate the thrust at the start of the horizon and its lower bound
+//!    at the end, with θ coupling the two ends: a change that dropped the 3
+//!    rows at the first switching point made the 11 lower-bound rows of stages
+//!    39–49 come out negative; dropping them all made the 22 upper-bound rows of
+//!    stages 0–10 negative, and so on (12, 22, 42 rows), until the multiplier
+//!    iteration stalled at the 5th factorisation or cycled through 4 guesses up
+//!    to the 8th; the interior-point method then needed 7–8 iterations more.
+//!    A growth of the dropped set beyond 4 rows is what the cap refuses: a run
+//!    that drops many rows at its first change (an obstacle passed) may go on
+//!    dropping as many. Measured (test `limited_leaves_match_clarabel`, the
+//!    warm take-off QPs: 99 → 70 factorisations without obstacles, 101 → 78
+//!    with 8 spheres; bench window with 8 spheres fixed 2 m ahead, 600 steps:
+//!    take-off steps 15–19 15/2/12/3/12 → 4/6/5/2/5 factorisations, 0.86 →
+//!    0.82 per step; replays without deadlines, first 2000 steps: N = 50 flight
+//!    1.98 → 1.97, N = 150 flight 5.32 → 5.33, ball-on-plate t1 4.10 either way;
+//!    whole flights 0.79 and 0.82 either way). Tried instead: a fixed cap from
+//!    the second change on of 1, 2, 3, 4, 6, 8 or 12 rows (N = 50 flight 2.18,
+//!    2.03, 2.00, 1.99, 1.99, 1.99, 1.98; N = 150 5.52 … 5.34), a cap of 1 from
+//!    the first change (2.67 and 6.61), and a cap on leaves only at a feasible
+//!    point (2.09 / 2.01 for 1 / 2 rows).
+//!
 //!    **Weakly active rows.** A row of a certified guess whose multiplier came
 //!    out within the threshold below zero ends with λ_i = s_i = 0, so the next
 //!    start's {λ_i > s_i} would drop it, and the next QP, moved a little, then
@@ -416,6 +441,12 @@ pub struct StructuredOptions {
     /// for both in every iteration (the second formulation the tests compare
     /// against).
     pub separate_steps_above: Option<f64>,
+    /// In the active-set start, let a change of guess after the first one drop at
+    /// most max(this, the rows the previous change dropped) rows, those with
+    /// the most negative multipliers (see "Active-set start", limited leaves);
+    /// `None` drops every row whose multiplier has the wrong sign at once (the
+    /// second formulation the tests compare against).
+    pub leave_cap: Option<usize>,
 }
 
 impl Default for StructuredOptions {
@@ -430,6 +461,7 @@ impl Default for StructuredOptions {
             early_flips: true,
             partial_refactor: true,
             separate_steps_above: Some(SEPARATE_STEPS_ABOVE),
+            leave_cap: Some(AS_LEAVE_MIN),
         }
     }
 }
@@ -448,6 +480,7 @@ impl StructuredOptions {
             early_flips: true,
             partial_refactor: true,
             separate_steps_above: Some(SEPARATE_STEPS_ABOVE),
+            leave_cap: Some(AS_LEAVE_MIN),
         }
     }
 }
@@ -540,6 +573,9 @@ const AS_W_OFF: f64 = 1e-10;
 /// interior-point method takes over, and multiplier iterations per factorisation.
 const AS_FACT_MAX: u32 = 8;
 const AS_SOLVES: usize = 4;
+/// Active-set start: rows a change of guess after the first may drop at least
+/// (module docs, "Active-set start", limited leaves).
+const AS_LEAVE_MIN: usize = 4;
 /// Active-set start: dual residual, relative to the tolerance, at which the
 /// multiplier iteration counts as converged.
 const AS_SETTLE_DRES: f64 = 1e-3;
@@ -1550,6 +1586,9 @@ pub struct StructuredQp {
     /// The guess of the factorisation in `ldl` (meaningful while
     /// `as_fact_valid`).
     as_fact_act: Vec<bool>,
+    /// The multipliers of the rows that may leave a guess, for the selection of
+    /// `flip_signs` (capacity `mi`, allocated once).
+    leave_buf: Vec<f64>,
     /// Whether the last solve ended on a guess of the active-set start (or of
     /// the polish) that passed the convergence test: `as_fact_act` then holds
     /// it, and the next active-set start begins from it whole (see
@@ -2400,6 +2439,7 @@ impl StructuredQp {
             act: vec![false; mi],
             as_fact_valid: false,
             as_fact_act: vec![false; mi],
+            leave_buf: Vec::with_capacity(mi),
             guess_certified: false,
             fact_stale: None,
             as_reused: 0,
@@ -4076,6 +4116,8 @@ impl StructuredQp {
         // products P z and Aᵀ(y, λ) `flip_signs` kept current
         let mut same_point = false;
         let mut products_ok = false;
+        // the rows the last change of guess dropped (none before the first)
+        let mut prev_left: Option<usize> = None;
         'guess: while facts < AS_FACT_MAX {
             if let Some(dl) = deadline
                 && Instant::now() >= dl
@@ -4152,7 +4194,7 @@ impl StructuredQp {
                     && solves > 0
                     && r.pres <= EARLY_FLIP_TOL * tol
                     && r.dres <= EARLY_FLIP_TOL * tol * r.dscale
-                    && self.flip_signs(r.dscale)
+                    && self.flip_signs(r.dscale, &mut prev_left)
                 {
                     // A point within 10× the IPM's own tolerance already shows rows
                     // whose sign is wrong: the guess changes, so the step that would
@@ -4186,7 +4228,7 @@ impl StructuredQp {
                 // at once, or a degenerate set): the interior-point method takes over
                 return (false, facts);
             };
-            if self.flip_signs(last.dscale) {
+            if self.flip_signs(last.dscale, &mut prev_left) {
                 same_point = products_ok;
                 continue;
             }
@@ -4237,19 +4279,46 @@ impl StructuredQp {
     /// last residual evaluation stay those of the point (the joining rows have
     /// λ = 0 already) and the next guess's first evaluation needs neither P z nor
     /// Aᵀ(y, λ) anew.
-    fn flip_signs(&mut self, dscale: f64) -> bool {
+    ///
+    /// `prev_left` holds the number of rows the run's last change dropped (`None`
+    /// before its first change) and is set to this change's. After the first
+    /// change, with [`StructuredOptions::leave_cap`] `Some(c)`, at most
+    /// max(c, that number) rows leave: those with the most negative multipliers
+    /// (ties at the cut leave together).
+    fn flip_signs(&mut self, dscale: f64, prev_left: &mut Option<usize>) -> bool {
         let (me, tol) = (self.me, self.opt.tol);
         let lam_thr = tol * dscale;
+        // the multiplier at or below which a row may leave
+        let mut cut = -lam_thr;
+        if let (Some(c), Some(p)) = (self.opt.leave_cap, *prev_left) {
+            let cap = c.max(p).max(1);
+            let mut buf = std::mem::take(&mut self.leave_buf);
+            buf.clear();
+            buf.extend(
+                self.act
+                    .iter()
+                    .zip(&self.lam)
+                    .filter(|&(&a, &l)| a && l < -lam_thr)
+                    .map(|(_, &l)| l),
+            );
+            if buf.len() > cap {
+                let (_, &mut kth, _) = buf.select_nth_unstable_by(cap - 1, f64::total_cmp);
+                cut = kth;
+            }
+            self.leave_buf = buf;
+        }
         let mut changed = false;
+        let mut left = 0usize;
         let mut aty = std::mem::take(&mut self.aty);
         for i in 0..self.mi {
             let r = me + i;
             if self.act[i] {
                 let l = self.lam[i];
-                if l < -lam_thr {
+                if l < -lam_thr && l <= cut {
                     self.act[i] = false;
                     self.lam[i] = 0.0;
                     changed = true;
+                    left += 1;
                     self.add_row(r, -l, &mut aty);
                 }
             } else if self.az[r] - self.b[r] > tol * (1.0 + self.b[r].abs()) {
@@ -4258,6 +4327,7 @@ impl StructuredQp {
             }
         }
         self.aty = aty;
+        *prev_left = Some(left);
         changed
     }
 
@@ -4868,7 +4938,7 @@ mod tests {
             st.pin_active_set();
             let r0 = st.residuals();
             let before = st.act.iter().filter(|a| **a).count();
-            st.flip_signs(r0.dscale);
+            st.flip_signs(r0.dscale, &mut None);
             dropped += before.saturating_sub(st.act.iter().filter(|a| **a).count());
             st.pin_active_set();
             let kept = st.residuals_from_products();
@@ -5293,6 +5363,72 @@ mod tests {
         }
     }
 
+    /// Solves the chain `qps` with one backend built with `opt` (each QP warm
+    /// from the last one's solution if `warm`, else cold) and checks every
+    /// solution against Clarabel's to the 1e-6 in objective and
+    /// violation. Returns the factorisations and the backend.
+    fn chain_against_clarabel(
+        qps: &[QpData],
+        opt: StructuredOptions,
+        warm: bool,
+        label: &str,
+    ) -> (u32, StructuredQp) {
+        let mut st = StructuredQp::new(&qps[0], opt).unwrap();
+        let mut facts = 0;
+        for (i, qp) in qps.iter().enumerate() {
+            let cl = clarabel_optimum(qp);
+            st.update(qp).unwrap();
+            st.warm_start_next(warm && i > 0);
+            let rs = st.solve(None);
+            assert!(rs.status.converged(), "{label} {i}: {:?}", rs.status);
+            facts += rs.iterations;
+            let (oc, os) = (qp.objective(cl.solution()), qp.objective(st.solution()));
+            let rel = (oc - os).abs() / oc.abs().max(1.0);
+            assert!(rel <= 1e-6, "{label} {i}: {os} vs {oc} ({rel:e})");
+            let viol = qp.violation(st.solution());
+            assert!(viol <= 1e-6, "{label} {i}: violation {viol:e}");
+        }
+        (facts, st)
+    }
+
+    /// Limited leaves against dropping every wrong-signed row at once (the
+    /// second formulation), on the warm-started QPs of the UAV's take-off (one
+    /// per step, as recorded) without obstacles and with 8 spheres ahead: every
+    /// solve matches Clarabel to the 1e-6 with either setting, and the
+    /// cap does not cost factorisations in all (measured: 70 against 99 without
+    /// obstacles, 78 against 101 with them).
+    #[test]
+    fn limited_leaves_match_clarabel() {
+        let s = scenario("uav_cluttered.toml");
+        for n_obs in [0, 8] {
+            let qps = record_qps(&s, 24, n_obs, 1);
+            let mut facts = [0u32; 2];
+            let mut as_solved = [0u64; 2];
+            for (k, cap) in [StructuredOptions::default().leave_cap, None]
+                .into_iter()
+                .enumerate()
+            {
+                let opt = StructuredOptions {
+                    leave_cap: cap,
+                    ..StructuredOptions::default()
+                };
+                let label = format!("{n_obs} spheres, cap {cap:?}");
+                let (f, st) = chain_against_clarabel(&qps, opt, true, &label);
+                facts[k] = f;
+                as_solved[k] = st.as_solved;
+            }
+            eprintln!(
+                "take-off, {n_obs} spheres: {} warm QPs, {} factorisations ({} by the active-set start) with limited leaves, {} ({}) without",
+                qps.len(),
+                facts[0],
+                as_solved[0],
+                facts[1],
+                as_solved[1]
+            );
+            assert!(facts[0] <= facts[1], "{n_obs} spheres: {facts:?}");
+        }
+    }
+
     /// Separate primal and dual step lengths against one length for both (the
     /// second formulation), on cold solves, where every QP runs the whole
     /// interior-point method: recorded closed-loop QPs of the UAV with 8 spheres
@@ -5316,24 +5452,7 @@ mod tests {
                     separate_steps_above: sep,
                     ..StructuredOptions::default()
                 };
-                let mut st = StructuredQp::new(&qps[0], opt).unwrap();
-                for (i, qp) in qps.iter().enumerate() {
-                    let cl = clarabel_optimum(qp);
-                    st.update(qp).unwrap();
-                    st.warm_start_next(false);
-                    let rs = st.solve(None);
-                    assert!(
-                        rs.status.converged(),
-                        "{name} {i} ({sep:?}): {:?}",
-                        rs.status
-                    );
-                    iters[k] += rs.iterations;
-                    let (oc, os) = (qp.objective(cl.solution()), qp.objective(st.solution()));
-                    let rel = (oc - os).abs() / oc.abs().max(1.0);
-                    assert!(rel <= 1e-6, "{name} {i} ({sep:?}): {os} vs {oc} ({rel:e})");
-                    let viol = qp.violation(st.solution());
-                    assert!(viol <= 1e-6, "{name} {i} ({sep:?}): violation {viol:e}");
-                }
+                iters[k] = chain_against_clarabel(&qps, opt, false, &format!("{name} ({sep:?})")).0;
             }
             eprintln!(
                 "{name}: {} cold QPs, {} iterations with separate step lengths, {} with one",

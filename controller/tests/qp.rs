@@ -195,6 +195,7 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                             early_flips: false,
                             partial_refactor: false,
                             separate_steps_above: StructuredOptions::default().separate_steps_above,
+                            leave_cap: None,
                         },
                     )
                     .unwrap(),
