@@ -5391,6 +5391,14 @@ mod tests {
         (facts, st)
     }
 
+    /// The default options and, second, the default with `alt` applied (the
+    /// second formulation a test compares against).
+    fn default_and(alt: impl FnOnce(&mut StructuredOptions)) -> [StructuredOptions; 2] {
+        let mut second = StructuredOptions::default();
+        alt(&mut second);
+        [StructuredOptions::default(), second]
+    }
+
     /// Limited leaves against dropping every wrong-signed row at once (the
     /// second formulation), on the warm-started QPs of the UAV's take-off (one
     /// per step, as recorded) without obstacles and with 8 spheres ahead: every
@@ -5404,15 +5412,8 @@ mod tests {
             let qps = record_qps(&s, 24, n_obs, 1);
             let mut facts = [0u32; 2];
             let mut as_solved = [0u64; 2];
-            for (k, cap) in [StructuredOptions::default().leave_cap, None]
-                .into_iter()
-                .enumerate()
-            {
-                let opt = StructuredOptions {
-                    leave_cap: cap,
-                    ..StructuredOptions::default()
-                };
-                let label = format!("{n_obs} spheres, cap {cap:?}");
+            for (k, opt) in default_and(|o| o.leave_cap = None).into_iter().enumerate() {
+                let label = format!("{n_obs} spheres, cap {:?}", opt.leave_cap);
                 let (f, st) = chain_against_clarabel(&qps, opt, true, &label);
                 facts[k] = f;
                 as_solved[k] = st.as_solved;
@@ -5444,15 +5445,12 @@ mod tests {
         for (name, steps, n_obs, every) in cases {
             let qps = record_qps(&scenario(name), steps, n_obs, every);
             let mut iters = [0u32; 2];
-            for (k, sep) in [StructuredOptions::default().separate_steps_above, None]
+            for (k, opt) in default_and(|o| o.separate_steps_above = None)
                 .into_iter()
                 .enumerate()
             {
-                let opt = StructuredOptions {
-                    separate_steps_above: sep,
-                    ..StructuredOptions::default()
-                };
-                iters[k] = chain_against_clarabel(&qps, opt, false, &format!("{name} ({sep:?})")).0;
+                let label = format!("{name} ({:?})", opt.separate_steps_above);
+                iters[k] = chain_against_clarabel(&qps, opt, false, &label).0;
             }
             eprintln!(
                 "{name}: {} cold QPs, {} iterations with separate step lengths, {} with one",
