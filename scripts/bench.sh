@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Latency benchmarks (issue 7): multi-process IPC round trips, the criterion benches, and
-# (not yet) the whole loop; prints one combined table.
+# Latency benchmarks: multi-process IPC round trips, the criterion benches, and the whole
+# loop in realtime mode; prints one combined table.
 #
 #   scripts/bench.sh [--quick] [--no-build] [--out DIR] [--no-criterion] [--only-criterion] [--only-loop] [--no-loop]
 #                    [--ipc-args "ARGS"] [--criterion-args "ARGS"]
@@ -10,8 +10,10 @@
 #  3. runs `cargo bench --bench NAME` for every [[bench]] of the root Cargo.toml whose
 #     source exists (missing ones are skipped and listed), each bounded by the criterion
 #     arguments (default: --warm-up-time 1 --measurement-time 3; --quick: 0.3 / 1);
-#  4. prints one table: the IPC rows, the criterion rows (median with its 95 % interval,
-#     and p50/p90/p99/max over criterion's samples), and the whole-loop section.
+#  4. runs the UAV scenario in realtime mode through the supervisor, four cases (below),
+#     for LOOP_SECS simulated seconds each (default 8; --quick: 2);
+#  5. prints one table: the IPC rows, the criterion rows (median with its 95 % interval,
+#     and p50/p90/p99/max over criterion's samples), and the whole-loop rows.
 # DIR defaults to runs/bench (git-ignored). Exit status: 0 if every step that ran succeeded.
 set -uo pipefail
 
@@ -35,7 +37,7 @@ while [ $# -gt 0 ]; do
     --no-loop) do_loop=0; shift ;;
     --ipc-args) ipc_args="$2"; shift 2 ;;
     --criterion-args) criterion_args="$2"; shift 2 ;;
-    -h|--help) sed -n '2,16p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
     *) echo "bench: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -103,7 +105,6 @@ if [ "$do_criterion" = 1 ]; then
 fi
 
 # ---- 3. whole loop ------------------------------------------------------------------------
-# ==== WHOLE LOOP (issue 7 §4) ==========================================================
 # The UAV scenario in realtime mode (Ts = 10 ms, budget 6 ms) through the supervisor.
 # The plant records the loop latency (state send stamp → input received) in
 # trajectory.csv's `latency_us`, the controller its solve time in controller.csv's
@@ -172,7 +173,6 @@ for line in open(sys.argv[1]):
 json.dump({"rows": rows}, open(sys.argv[2], "w"), indent=1)
 PY
 fi
-# ==== END WHOLE LOOP ====================================================================
 
 # ---- 4. one table ----------------------------------------------------------------------
 {
@@ -233,7 +233,7 @@ fi
            | @tsv' "$loop_json" |
       awk -F'\t' '{ printf "%-44s %6s %9s %9s %9s %9s %9s\n", $1, $2, $3, $4, $5, $6, $7 }'
   else
-    echo "NOT MEASURED — the whole-loop benchmark is not implemented yet (see the marked section in scripts/bench.sh)."
+    echo "(skipped)"
   fi
 } | tee "$out/summary.txt"
 say "results in $out (summary.txt, ipc.json, bench-*.txt)"

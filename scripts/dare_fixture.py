@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Independent reference for the controller's offline design (issue 3).
+"""Independent reference for the controller's offline design.
 
 Builds the paper's ball-on-plate linearisation at the origin (eq. 27, k = m/(m + I_b/r^2)),
 discretises it by zero-order hold with scipy.linalg.expm (Ts = 0.25 s), solves the DARE with

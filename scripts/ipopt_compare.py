@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Our controller against the paper's toolchain (CasADi + IPOPT), issue 7.
+"""Our controller against the paper's toolchain (CasADi + IPOPT).
 
 For each scenario this runs `cargo run --release -p controller --example export_steps`
 (a closed loop of our controller that records, per step, the state, target, obstacles,

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# N-scaling of the controller step by instructions (issue 11: "N = 150 within 3.5× the
-# N = 50 time", criterion benches plus callgrind counts): one cycle of the bench's
-# windows (`controller/examples/bench_window`) under callgrind, counted inside
+# N-scaling of the controller step by instructions, the stable counterpart of the
+# criterion benches' wall times: one cycle of the bench's windows
+# (`controller/examples/bench_window`) under callgrind, counted inside
 # `Controller::step` only, at N = 50 and N = 150 (--short, --long), and the ratio.
 #
 #   scripts/nscale.sh [--no-build] [--case contact|contact_1qp|moving|free] [--short N] [--long N]
@@ -14,9 +14,8 @@
 #                (uav_obs2_1qp_N*; only the N = 150 plans touch them)
 #   free         no obstacles, one QP per step (uav_obs0_1qp_N*)
 # A cycle's count is a run with REPS=2 minus one with REPS=1 (the recording pass and the
-# start-up count in both). Needs valgrind; about 1 min per case at N = 50 and 3 min at
-# N = 150 on a 2-core VM. Prints one line per horizon and the ratio; exit status 0 on
-# success.
+# start-up count in both). Needs valgrind; a case takes several minutes under it.
+# Prints one line per horizon and the ratio; exit status 0 on success.
 set -euo pipefail
 
 here="$(cd "$(dirname "$0")/.." && pwd)"
@@ -30,7 +29,7 @@ while [ $# -gt 0 ]; do
     --case) case_name="$2"; shift 2 ;;
     --short) n_lo="$2"; shift 2 ;;
     --long) n_hi="$2"; shift 2 ;;
-    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
     *) echo "nscale: unknown argument $1" >&2; exit 2 ;;
   esac
 done

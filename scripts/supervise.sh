@@ -24,7 +24,7 @@ while [ $# -gt 0 ]; do
     --prefix) prefix="$2"; shift 2 ;;
     --no-build) build=0; shift ;;
     --quiet) quiet=1; shift ;;
-    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
     -*) echo "supervise: unknown option $1" >&2; exit 2 ;;
     *) scenario="$1"; shift ;;
   esac
@@ -82,10 +82,10 @@ max_restarts="$(sed -n '/^\[run\]/,/^\[/{s/^max_restarts *= *\([0-9]*\).*/\1/p}'
 
 common_args=(--scenario "$scenario" --prefix "$prefix" --out "$out")
 
-# Real-time scheduling in realtime mode (measured on the 2-core reference VM, see
-# README "Whole loop"): the plant runs SCHED_FIFO 30 and the controller SCHED_FIFO 20
-# (above everything else, the plant first: its tick and its input wake-up are the
-# loop's edges), lidar-sim at nice 10 (its ray casts must not delay either). Each
+# Real-time scheduling in realtime mode (its effect on the loop overhead:
+# docs/measurements.md, "Whole loop"): the plant runs SCHED_FIFO 30 and the controller
+# SCHED_FIFO 20 (above everything else, the plant first: its tick and its input wake-up
+# are the loop's edges), lidar-sim at nice 10 (its ray casts must not delay either). Each
 # falls back to the default scheduler with a warning where not permitted.
 # RT_SCHED=0 disables it; CONTROLLER_ARGS replaces the controller's flags.
 mode="$(sed -n 's/^run: mode=\([a-z]*\).*/\1/p' "$out/check.txt")"

@@ -2,8 +2,9 @@
 
 Plants and tools written in Python use these classes as iceoryx2 payloads
 (the `iceoryx2` PyPI package reads `type_name()`); the Rust test
-`common::wire_layout` checks sizes, alignments, offsets and names against the
-Rust definitions, so a drift on either side fails CI.
+`ctypes_mirror_matches` of the `common` crate checks sizes, alignments,
+offsets and names against the Rust definitions, so a drift on either side
+fails CI.
 
 Running `python3 wire.py` prints the layout as JSON.
 """

@@ -16,7 +16,7 @@ or by a plant). The script
    fields IS accepted: iceoryx2 compares the type name, the size and the
    alignment (an opener's alignment may be smaller than the creator's, not
    larger), never the fields, which is why `wire.py` itself is checked field by
-   field against Rust by a test (`common` crate, `wire_layout`).
+   field against Rust by a test (`common` crate, `ctypes_mirror_matches`).
 
 Output: one line per case, `OK correct ...`, `REFUSED <case>: <error>` or
 `ACCEPTED <case>`. Exit codes: 0 all as expected; 2 iceoryx2 not importable or

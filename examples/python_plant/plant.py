@@ -50,7 +50,7 @@ NX, NU = 4, 2
 REPUBLISH_S = 0.1
 FIRST_TIMEOUT_MIN_S = 10.0
 MISSES_BEFORE_SAFE = 3
-# trajectory.csv flag bits (docs/plant-contract.md §6)
+# trajectory.csv flag bits (docs/plant-contract.md §7)
 F_SATURATED, F_MISSED, F_REJECTED, F_SAFE = 1, 2, 4, 8
 
 
