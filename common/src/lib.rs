@@ -9,11 +9,18 @@
 //! * [`scenario`] — the typed, validated scenario file read by every process;
 //! * [`map`] — the obstacle map format.
 //!
+//! Besides the contract it holds two small utilities every process shares:
+//!
+//! * [`stats`] — the one percentile definition (nearest rank) of all summaries;
+//! * [`rt`] — realtime settings (CPU affinity, `SCHED_FIFO`, `mlockall`, PM QoS).
+//!
 //! It never depends on the solver (clarabel) or the geometry engine (parry).
 
 pub mod map;
 pub mod msg;
+pub mod rt;
 pub mod scenario;
+pub mod stats;
 pub mod topics;
 
 pub use map::Map;

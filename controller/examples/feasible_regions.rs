@@ -25,7 +25,7 @@ use common::scenario::{Scenario, Terminal};
 use controller::Controller;
 use controller::design::Design;
 use controller::invariant::hard_infeasibility;
-use plant_sim::model::Model;
+use models::Model;
 use plotters::prelude::*;
 
 const FONTS: [&str; 3] = [
@@ -105,7 +105,7 @@ struct Closed {
 }
 
 fn closed_loop(s: &Scenario, x0: &[f64], seconds: f64) -> anyhow::Result<Closed> {
-    let plant = plant_sim::model::build_model(&s.plant, false)?;
+    let plant = models::build_model(&s.plant, false)?;
     let mut ctl = Controller::from_scenario(s)?;
     let ts = s.controller.ts;
     let sub = s.plant.substeps as usize;

@@ -408,8 +408,8 @@ impl Design {
 
     /// Builds the design from a validated scenario.
     pub fn from_scenario(s: &Scenario) -> Result<Design, DesignError> {
-        let model = plant_sim::model::build_model(&s.plant, true)
-            .map_err(|e| DesignError::Model(e.to_string()))?;
+        let model =
+            models::build_model(&s.plant, true).map_err(|e| DesignError::Model(e.to_string()))?;
         let (nx, nu, ny) = (model.nx(), model.nu(), model.ny());
         let c = &s.controller;
         if c.horizon == 0 {

@@ -2,8 +2,10 @@
 //!
 //! The controller of Santos, Ferramosca & Raffo (2023): MPC for tracking
 //! (Limon et al. 2008) with penalties that keep the predicted and artificial
-//! outputs out of (or inside) given regions. This crate is the library; the
-//! process loop lives in `main.rs`.
+//! outputs out of (or inside) given regions. This crate is the library: the
+//! controller ([`control`]), its service core without IPC ([`runtime`], which writes
+//! `controller.csv` through [`record`]) and the iceoryx2 wiring of the process
+//! ([`node`]); `main.rs` only parses the command line.
 //!
 //! ## Model (module [`design`])
 //! Deviation coordinates about the linearisation point (x_eq, u_eq):
@@ -151,10 +153,12 @@
 pub mod control;
 pub mod design;
 pub mod invariant;
+pub mod node;
 pub mod penalty;
 pub mod problem;
 pub mod qp;
 pub mod qp_structured;
+pub mod record;
 pub mod runtime;
 
 pub use control::{Controller, DesignReport, Status, StepOutcome, check_scenario};

@@ -33,7 +33,7 @@ fn run_with(
     let mut s = util::load(name);
     s.controller.discretization = disc;
     tweak(&mut s);
-    let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
+    let plant = models::build_model(&s.plant, false).unwrap();
     let mut ctl = Controller::from_scenario(&s).expect("design");
     let ts = s.controller.ts;
     let sub = s.plant.substeps as usize;
@@ -206,7 +206,7 @@ fn euler_report() {
 fn near_optimal_against_multistart_long_solves() {
     use rand::{Rng, SeedableRng};
     let s = util::load("ball_plate_t1.toml");
-    let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
+    let plant = models::build_model(&s.plant, false).unwrap();
     let mut ctl = Controller::from_scenario(&s).unwrap();
     let mut refc = Controller::from_scenario(&s).unwrap();
     refc.set_sqp_limits(100, 1e-12);

@@ -67,7 +67,7 @@ fn euler_is_first_order_and_differs_from_zoh() {
 fn analytic_jacobians_match_finite_differences() {
     for name in ["ball_plate_t1.toml", "uav_cluttered.toml"] {
         let s = util::load(name);
-        let Ok(m) = plant_sim::model::build_model(&s.plant, true) else {
+        let Ok(m) = models::build_model(&s.plant, true) else {
             continue;
         };
         let (nx, nu) = (m.nx(), m.nu());

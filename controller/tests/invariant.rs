@@ -419,7 +419,7 @@ fn closed_loop_from_state_infeasible_for_equality() {
     let mut s = util::load("ball_plate_t1_invariant.toml");
     s.controller.invariant_set.cache_dir =
         std::env::temp_dir().join(format!("inv-cl-{}", std::process::id()));
-    let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
+    let plant = models::build_model(&s.plant, false).unwrap();
     let mut ctl = controller::Controller::from_scenario(&s).unwrap();
     let mut x = vec![0.0, -1.2, 0.0, 0.0, 0.0, 0.4, 0.0, 0.0];
     let target = s.controller.target.clone();

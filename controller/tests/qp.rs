@@ -124,9 +124,7 @@ fn qp_matches_dense_condensed_formulation() {
 
 fn uav_or_skip() -> Option<common::scenario::Scenario> {
     let s = util::load("uav_cluttered.toml");
-    plant_sim::model::build_model(&s.plant, true)
-        .ok()
-        .map(|_| s)
+    models::build_model(&s.plant, true).ok().map(|_| s)
 }
 
 #[test]
@@ -254,7 +252,7 @@ fn closed_loop(
     target: &[f64],
     steps: usize,
 ) -> (Vec<f64>, Vec<f64>) {
-    let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
+    let plant = models::build_model(&s.plant, false).unwrap();
     let mut ctl = Controller::from_scenario(s).unwrap();
     let mut x = s.plant.x0.clone();
     let sub = s.plant.substeps as usize;

@@ -9,15 +9,19 @@
 //! * [`beams`] — the full-sphere beam pattern and its angular resolution ([`Beams`]);
 //! * [`sensor`] — one scan: [`Sensor::scan_raycast`] (occlusion) or [`Sensor::scan_exact`]
 //!   (the paper's idealisation), seeded noise, nearest-first truncation with an overflow count;
-//! * [`node`] — the process: subscribe to states, publish obstacle sets (lockstep or realtime),
-//!   record `obstacles.csv` and `lidar_summary.json` ([`node::run`]).
+//! * [`responder`] — states in, obstacle sets out, without IPC: records `obstacles.csv` and
+//!   `lidar_summary.json` ([`Responder`]);
+//! * [`node`] — the iceoryx2 wiring: subscribe to states, publish obstacle sets (lockstep or
+//!   realtime) through a [`Responder`] ([`node::run`]).
 
 pub mod beams;
 pub mod node;
+pub mod responder;
 pub mod sensor;
 pub mod world;
 
 pub use beams::Beams;
+pub use responder::{Responder, RunSummary, ScanTimes};
 pub use sensor::{
     Detection, FALSE_RETURN_ID, PositionError, ScanStats, Sensor, SensorSettings,
     position_from_state,

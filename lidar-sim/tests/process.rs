@@ -8,8 +8,8 @@ use common::Scenario;
 use common::msg::{ObstacleSet, State};
 use common::scenario::RunMode;
 use common::topics::{ObstacleTopic, Receiver, Sender, StateTopic, create_node};
-use lidar_sim::node::{RunOptions, RunSummary, run};
-use lidar_sim::{Sensor, position_from_state};
+use lidar_sim::node::{RunOptions, run};
+use lidar_sim::{RunSummary, Sensor, position_from_state};
 
 fn scenario() -> Scenario {
     Scenario::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/uav_cluttered.toml"))

@@ -1,15 +1,14 @@
 //! # plant-sim — nonlinear plant simulators
 //!
-//! * [`model`] — the plant models (shared with the controller for linearisation);
-//! * [`quadrotor`] — the quadrotor rigid body (Newton–Euler about the geometric centre);
+//! The plant models themselves live in the `models` crate (shared with the controller
+//! and the run report); this crate simulates them and serves them over iceoryx2.
+//!
 //! * [`sim`] — the pure simulation core (RK4 substeps, ZOH, saturation, rejection, noise);
 //! * [`record`] — `trajectory.csv` rows and `plant_summary.json`;
 //! * [`run`] — the lockstep loop over an abstract [`run::Link`];
-//! * [`ipc`] — the iceoryx2 wiring, the realtime loop and [`ipc::run`], the whole process.
+//! * [`node`] — the iceoryx2 wiring, the realtime loop and [`node::run`], the whole process.
 
-pub mod ipc;
-pub mod model;
-pub mod quadrotor;
+pub mod node;
 pub mod record;
 pub mod run;
 pub mod sim;

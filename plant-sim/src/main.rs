@@ -1,4 +1,4 @@
-//! `plant-sim` — the simulated plant process (see `plant_sim::ipc::run`).
+//! `plant-sim` — the simulated plant process (see `plant_sim::node::run`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use clap::Parser;
 use common::Scenario;
 use iceoryx2::prelude::{LogLevel, set_log_level_from_env_or};
-use plant_sim::ipc::{RunOptions, run};
+use plant_sim::node::{RunOptions, run};
 
 /// Simulated plant (ball-on-plate, quadrotor or linear) publishing its state over iceoryx2.
 ///

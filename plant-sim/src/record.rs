@@ -10,6 +10,7 @@
 use std::fmt::Write as _;
 use std::io::{self, Write};
 
+use common::stats::Percentiles;
 use serde::Serialize;
 
 use crate::sim::Counters;
@@ -90,39 +91,6 @@ impl<W: Write> TrajectoryWriter<W> {
     /// Returns the underlying writer.
     pub fn into_inner(self) -> W {
         self.out
-    }
-}
-
-/// p50 / p99 / max of a sample set, in µs.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
-pub struct Percentiles {
-    /// Number of samples.
-    pub n: usize,
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile (nearest rank).
-    pub p99: f64,
-    /// Maximum.
-    pub max: f64,
-}
-
-impl Percentiles {
-    /// Nearest-rank percentiles of `v` (sorted in place); `None` if empty or non-finite data only.
-    pub fn of(v: &mut [f64]) -> Option<Self> {
-        if v.is_empty() {
-            return None;
-        }
-        v.sort_by(f64::total_cmp);
-        let rank = |p: f64| {
-            let r = (p * v.len() as f64).ceil() as usize;
-            v[r.clamp(1, v.len()) - 1]
-        };
-        Some(Percentiles {
-            n: v.len(),
-            p50: rank(0.50),
-            p99: rank(0.99),
-            max: v[v.len() - 1],
-        })
     }
 }
 

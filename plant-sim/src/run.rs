@@ -1,5 +1,5 @@
 //! The lockstep process loop, written against a [`Link`] so that it runs both
-//! over iceoryx2 ([`crate::ipc`]) and in-process (tests, benches).
+//! over iceoryx2 ([`crate::node`]) and in-process (tests, benches).
 //!
 //! Per protocol.md, for k = 0, 1, …:
 //! 1. publish state k (measured), `t_sim_ns = k·Ts`;

@@ -29,7 +29,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::model::{Model, ModelError, build_model};
+use models::{Model, ModelError, build_model};
 
 /// Bit flags of an applied input (the `flags` column of `trajectory.csv`).
 pub mod flags {

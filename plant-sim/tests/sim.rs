@@ -6,7 +6,7 @@ use std::time::Duration;
 use common::Scenario;
 use common::msg::{Input, InputStatus, State};
 use common::scenario::{BallPlateParams, LinearParams, QuadrotorParams, TimeDomain};
-use plant_sim::model::{BallPlate, Linear, Model, Quadrotor};
+use models::{BallPlate, Linear, Model, Quadrotor};
 use plant_sim::record::{EndReason, TrajectoryWriter};
 use plant_sim::run::{Link, LockstepConfig, RunError, Wake, run_lockstep, total_steps};
 use plant_sim::sim::{SimSettings, Simulator, flags};

@@ -10,11 +10,13 @@ pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// `target/<profile>`: where cargo put this package's binaries for this very test build.
+/// `target/<profile>`: where cargo put the workspace's binaries for this very test
+/// build (the test executable itself runs from `target/<profile>/deps`).
 pub fn bin_dir() -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_tmpc-report"))
-        .parent()
-        .expect("binary has a parent directory")
+    let exe = std::env::current_exe().expect("path of the test executable");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("the test executable lies in target/<profile>/deps")
         .to_path_buf()
 }
 

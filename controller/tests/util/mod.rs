@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use common::scenario::Scenario;
-use plant_sim::model::Model;
+use models::Model;
 
 /// Path of a scenario file in the repository.
 pub fn scenario_path(name: &str) -> PathBuf {

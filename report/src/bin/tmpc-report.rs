@@ -1,17 +1,25 @@
-//! `tmpc-report`: writes `summary.json` and the pictures of a finished run.
-//!
-//! The supervisor calls it after all processes have exited, passing their exit codes.
+//! `tmpc-report`: writes `summary.json` and the pictures of a finished run (see the
+//! `report` library). The supervisor calls it after all processes have exited,
+//! passing their exit codes; the exit status is 0 if the run is ok, 1 if not, 2 on error.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use tracking_mpc::report::{ProcessStatus, read_controller, read_trajectory, summarize};
+use report::records::{read_controller, read_trajectory};
+use report::summary::{ProcessStatus, summarize};
 
-/// Summarise a run: summary.json plus trajectory/errors/inputs/obstacles PNGs.
+/// Turn a finished run's records into summary.json and pictures.
+///
+/// Reads trajectory.csv, controller.csv and plant_summary.json from the run's output
+/// dir and writes there summary.json (tracking error, arrival, collisions and clearance
+/// against the true geometry, deadline misses, fallbacks, timing percentiles, process
+/// exit codes; `ok` and its reasons) and trajectory.png, errors.png, inputs.png and
+/// (with a sensor) obstacles.png. Prints the summary; exits 0 if the run is ok, 1 if
+/// not, 2 on error.
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(name = "tmpc-report", version)]
 struct Args {
     /// Scenario file of the run.
     #[arg(long)]
@@ -46,7 +54,7 @@ fn run(a: Args) -> Result<bool> {
     if !a.no_plots {
         let traj = read_trajectory(&a.out.join("trajectory.csv")).unwrap_or_default();
         let ctrl = read_controller(&a.out.join("controller.csv")).unwrap_or_default();
-        if let Err(e) = tracking_mpc::plots::write_plots(&s, &a.out, &traj, &ctrl) {
+        if let Err(e) = report::plots::write_plots(&s, &a.out, &traj, &ctrl) {
             summary.reasons.push(format!("pictures not written: {e:#}"));
         }
     }

@@ -22,12 +22,13 @@ use std::time::Duration;
 use common::Scenario;
 use common::msg::{Input, State, monotonic_ns};
 use common::scenario::{ModelKind, RunMode};
+use common::stats::Percentiles;
 use common::topics::{
     InputTopic, Receiver, Sender, StateTopic, create_node, node_alive, node_name,
 };
 use iceoryx2::prelude::*;
 
-use crate::record::{EndReason, Percentiles, PlantSummary, TrajectoryWriter};
+use crate::record::{EndReason, PlantSummary, TrajectoryWriter};
 use crate::run::{
     Link, LockstepConfig, LoopStats, RunError, Wake, apply, finish, note_input, record_and_advance,
     run_lockstep, state_msg, total_steps,
@@ -335,7 +336,7 @@ fn model_name(k: ModelKind) -> &'static str {
 }
 
 /// Builds the summary from the simulator and the loop statistics.
-pub fn summarize(sc: &Scenario, sim: &Simulator, stats: &mut LoopStats) -> PlantSummary {
+pub fn summarize(sc: &Scenario, sim: &Simulator, stats: &LoopStats) -> PlantSummary {
     PlantSummary {
         scenario: sc.name(),
         mode: match sc.run.mode {
@@ -352,9 +353,9 @@ pub fn summarize(sc: &Scenario, sim: &Simulator, stats: &mut LoopStats) -> Plant
         stale_inputs: stats.stale_inputs,
         republished: stats.republished,
         overruns: stats.overruns,
-        jitter_us: Percentiles::of(&mut stats.jitter_us),
-        latency_us: Percentiles::of(&mut stats.latency_us),
-        input_hop_us: Percentiles::of(&mut stats.input_hop_us),
+        jitter_us: Percentiles::of(&stats.jitter_us),
+        latency_us: Percentiles::of(&stats.latency_us),
+        input_hop_us: Percentiles::of(&stats.input_hop_us),
         controller_lost: stats.controller_dead_reported,
         final_state: sim.state().to_vec(),
     }
@@ -392,21 +393,21 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> Result<PlantSummary, RunError> {
         RunMode::Realtime => realtime_ipc(&mut sim, &ports, &mut rec, sc.run.duration_s),
     };
     let flushed = rec.flush();
-    let mut stats = match res {
+    let stats = match res {
         Ok(s) => s,
         Err(e) => {
             // Still leave a summary of what happened before the failure.
-            let mut st = LoopStats {
+            let st = LoopStats {
                 end: Some(EndReason::Signal),
                 ..Default::default()
             };
-            let s = summarize(sc, &sim, &mut st);
+            let s = summarize(sc, &sim, &st);
             let _ = std::fs::write(opts.out_dir.join("plant_summary.json"), s.to_json());
             return Err(e);
         }
     };
     flushed?;
-    let summary = summarize(sc, &sim, &mut stats);
+    let summary = summarize(sc, &sim, &stats);
     std::fs::write(opts.out_dir.join("plant_summary.json"), summary.to_json())?;
     tracing::info!(
         steps = summary.counters.steps,

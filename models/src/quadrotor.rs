@@ -39,7 +39,7 @@
 use common::scenario::QuadrotorParams;
 use nalgebra::{Matrix3, Vector3};
 
-use crate::model::{Model, ModelError};
+use crate::{Model, ModelError};
 
 /// The quadrotor model (see the module docs for the equations).
 #[derive(Debug, Clone, Copy)]

@@ -2,8 +2,8 @@
 //! against independent closed-form expectations.
 
 use common::scenario::{BallPlateParams, LinearParams, QuadrotorParams, TimeDomain};
+use models::{BallPlate, Linear, Model, Quadrotor};
 use nalgebra::{Matrix3, Vector3};
-use plant_sim::model::{BallPlate, Linear, Model, Quadrotor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

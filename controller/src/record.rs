@@ -1,0 +1,113 @@
+//! `controller.csv`: one row per fresh step, written and flushed as the step is answered.
+//!
+//! Header `seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,
+//! cost_offset,cost_avoid`, then `y_a0..`, `target0..` (ny each) and `u0..` (nu).
+
+use common::msg::{Input, InputStatus, Telemetry};
+
+/// Writes `controller.csv`: one row per fresh step.
+pub struct Recorder<W: std::io::Write> {
+    w: W,
+    ny: usize,
+    nu: usize,
+    rows: u64,
+}
+
+impl<W: std::io::Write> Recorder<W> {
+    /// Writes the header.
+    pub fn new(mut w: W, ny: usize, nu: usize) -> std::io::Result<Self> {
+        write!(
+            w,
+            "seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,cost_offset,cost_avoid"
+        )?;
+        for i in 0..ny {
+            write!(w, ",y_a{i}")?;
+        }
+        for i in 0..ny {
+            write!(w, ",target{i}")?;
+        }
+        for i in 0..nu {
+            write!(w, ",u{i}")?;
+        }
+        writeln!(w)?;
+        Ok(Recorder { w, ny, nu, rows: 0 })
+    }
+
+    /// Appends one step and flushes it.
+    pub fn record(
+        &mut self,
+        t: f64,
+        stale: u64,
+        input: &Input,
+        tel: &Telemetry,
+    ) -> std::io::Result<()> {
+        let status = InputStatus::from_u32(tel.status).map_or("unknown", InputStatus::name);
+        write!(
+            self.w,
+            "{},{:.6},{},{},{},{:.1},{},{},{},{:.9e},{:.9e},{:.9e},{:.9e}",
+            tel.seq,
+            t,
+            status,
+            tel.sqp_iters,
+            tel.qp_iters,
+            tel.solve_ns as f64 * 1e-3,
+            tel.n_obstacles,
+            tel.flags,
+            stale,
+            tel.cost,
+            tel.cost_stage,
+            tel.cost_offset,
+            tel.cost_avoid
+        )?;
+        for i in 0..self.ny {
+            write!(self.w, ",{:.9}", tel.y_a[i])?;
+        }
+        for i in 0..self.ny {
+            write!(self.w, ",{:.9}", tel.target[i])?;
+        }
+        for i in 0..self.nu {
+            write!(self.w, ",{:.9}", input.u[i])?;
+        }
+        writeln!(self.w)?;
+        self.rows += 1;
+        // One write per row: after a crash the records up to the fault are complete.
+        self.w.flush()?;
+        Ok(())
+    }
+
+    /// Flushes the writer.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.w.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recorder_writes_header_and_rows() {
+        let mut buf = Vec::new();
+        {
+            let mut r = Recorder::new(&mut buf, 2, 2).unwrap();
+            let tel = Telemetry {
+                seq: 3,
+                ny: 2,
+                ..Default::default()
+            };
+            let i = Input::new(3, &[0.1, -0.2], InputStatus::Optimal);
+            r.record(0.75, 0, &i, &tel).unwrap();
+            r.flush().unwrap();
+        }
+        let text = String::from_utf8(buf).unwrap();
+        let mut lines = text.lines();
+        let h = lines.next().unwrap();
+        assert!(
+            h.starts_with("seq,t,status") && h.ends_with("y_a0,y_a1,target0,target1,u0,u1"),
+            "{h}"
+        );
+        let row = lines.next().unwrap();
+        assert!(row.starts_with("3,0.750000,optimal,"), "{row}");
+        assert_eq!(row.split(',').count(), h.split(',').count());
+    }
+}

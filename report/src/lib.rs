@@ -1,0 +1,16 @@
+//! # report — the run report
+//!
+//! Turns the records a finished run leaves in its output dir (`trajectory.csv`,
+//! `controller.csv`, `plant_summary.json`, the scenario's map) into `summary.json` and
+//! pictures. The binary `tmpc-report` is what `scripts/supervise.sh` calls after all
+//! processes have exited.
+//!
+//! * [`records`] — reading the CSV records;
+//! * [`safety`] — the true geometry a run is judged against;
+//! * [`summary`] — the keys of `summary.json` ([`summary::summarize`]);
+//! * [`plots`] — the PNG figures ([`plots::write_plots`]).
+
+pub mod plots;
+pub mod records;
+pub mod safety;
+pub mod summary;
