@@ -26,6 +26,7 @@ use std::time::{Duration, Instant};
 
 use common::msg::Obstacle;
 use common::scenario::Scenario;
+use common::stats;
 use controller::Controller;
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -142,13 +143,13 @@ fn summary(label: &str, case: &mut Case, n: usize) {
         sqp += a as u64;
         ipm += b as u64;
     }
-    t.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let q = |p: f64| t[((t.len() as f64 - 1.0) * p).round() as usize];
+    stats::sort_samples(&mut t);
+    let q = |p: f64| stats::percentile(&t, p).unwrap_or(f64::NAN);
     println!(
         "[summary] {label:<34} median {:8.3} ms  p99 {:8.3} ms  max {:8.3} ms | QPs/step {:.2}  factorisations/step {:.1}  in-QP share {:.0}%  ms/factorisation {:.3}",
-        q(0.5),
-        q(0.99),
-        t[t.len() - 1],
+        q(50.0),
+        q(99.0),
+        q(100.0),
         sqp as f64 / n as f64,
         ipm as f64 / n as f64,
         100.0 * tq / t.iter().sum::<f64>(),

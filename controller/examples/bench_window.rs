@@ -36,6 +36,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use common::scenario::Scenario;
+use common::stats;
 use controller::Controller;
 use controller::penalty::spheres_at_distance;
 
@@ -148,25 +149,21 @@ fn main() -> anyhow::Result<()> {
         facts as f64 / steps as f64
     )?;
     if times.len() >= 3 {
-        let mut t = times[1..].to_vec();
-        t.sort_by(f64::total_cmp);
+        let t = stats::sorted(&times[1..]);
+        let q = |p: f64| stats::percentile(&t, p).unwrap_or(f64::NAN);
         write!(
             report,
             "; {:.3} ms per step at least, {:.3} median ({} cycles)",
-            t[0],
-            t[t.len() / 2],
+            q(0.0),
+            q(50.0),
             t.len()
         )?;
     }
-    if !step_ms.is_empty() {
-        step_ms.sort_by(f64::total_cmp);
-        let q = |p: f64| step_ms[((step_ms.len() - 1) as f64 * p).round() as usize];
+    if let Some(p) = stats::Percentiles::of(&step_ms) {
         write!(
             report,
             "; steps p50 / p99 / max {:.3} / {:.3} / {:.3} ms",
-            q(0.5),
-            q(0.99),
-            q(1.0)
+            p.p50, p.p99, p.max
         )?;
     }
     writeln!(report)?;

@@ -27,6 +27,7 @@ use std::time::Duration;
 use common::map::Map;
 use common::msg::Obstacle;
 use common::scenario::{ModelKind, Scenario};
+use common::stats;
 use controller::control::convert_obstacle;
 use controller::design::{Design, TerminalKind};
 use controller::penalty::KeepOut;
@@ -200,11 +201,11 @@ fn main() -> anyhow::Result<()> {
         .flatten()
         .filter_map(|v| v["time_us"].as_f64())
         .collect();
-    t.sort_by(f64::total_cmp);
+    stats::sort_samples(&mut t);
     eprintln!(
         "exported {steps} steps ({with_obstacles} with obstacles) to {}; median step {:.0} µs",
         args[2],
-        t.get(t.len() / 2).copied().unwrap_or(f64::NAN)
+        stats::percentile(&t, 50.0).unwrap_or(f64::NAN)
     );
     Ok(())
 }

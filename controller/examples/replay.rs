@@ -34,6 +34,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use common::msg::Obstacle;
 use common::scenario::{QpBackend, Scenario};
+use common::stats;
 use controller::Controller;
 
 /// `println!` that ends the program quietly (like a Unix filter) once stdout is
@@ -180,16 +181,16 @@ fn main() -> anyhow::Result<()> {
     }
     let n = t.len();
     let total: f64 = t.iter().sum();
-    t.sort_by(f64::total_cmp);
-    let q = |p: f64| t[((n as f64 - 1.0) * p).round() as usize];
+    stats::sort_samples(&mut t);
+    let q = |p: f64| stats::percentile(&t, p).unwrap_or(f64::NAN);
     outln!(
         "[replay] {} ({:?} backend), {n} steps: median {:.3} ms  p90 {:.3}  p99 {:.3}  max {:.3} | QPs/step {:.2} (1/2/3 QPs: {}/{}/{})  factorisations/step {:.2} | {:.1} µs per factorisation (whole steps)",
         dir.display(),
         s.controller.solver.qp_backend,
-        q(0.5),
-        q(0.9),
-        q(0.99),
-        t[n - 1],
+        q(50.0),
+        q(90.0),
+        q(99.0),
+        q(100.0),
         sqp as f64 / n as f64,
         by_qps[1],
         by_qps[2],
@@ -210,13 +211,13 @@ fn main() -> anyhow::Result<()> {
     );
     let mut it: Vec<u32> = steps.iter().map(|s| s.3).collect();
     it.sort_unstable();
-    let qi = |p: f64| it[((n as f64 - 1.0) * p).round() as usize];
+    let qi = |p: f64| stats::percentile(&it, p).unwrap_or(0);
     outln!(
         "[replay] factorisations per step: median {}  p90 {}  p99 {}  max {}",
-        qi(0.5),
-        qi(0.9),
-        qi(0.99),
-        it[n - 1]
+        qi(50.0),
+        qi(90.0),
+        qi(99.0),
+        qi(100.0)
     );
     let mut by_status = std::collections::BTreeMap::<String, usize>::new();
     for st in &steps {

@@ -943,21 +943,13 @@ fn apply_sched(cpu: Option<usize>, prio: Option<i32>, who: &str) -> Value {
 // ---------------------------------------------------------------------------------------
 // Statistics and report
 
-/// Nearest-rank percentile of sorted data (q in [0, 1]).
-fn percentile(sorted: &[u64], q: f64) -> u64 {
-    if sorted.is_empty() {
-        return 0;
-    }
-    let rank = (q * sorted.len() as f64).ceil() as usize;
-    sorted[rank.clamp(1, sorted.len()) - 1]
-}
-
+/// The reported percentiles (nearest rank, `common::stats`), p in percent.
 const QS: [(&str, f64); 5] = [
-    ("p50", 0.50),
-    ("p90", 0.90),
-    ("p99", 0.99),
-    ("p999", 0.999),
-    ("max", 1.0),
+    ("p50", 50.0),
+    ("p90", 90.0),
+    ("p99", 99.0),
+    ("p999", 99.9),
+    ("max", 100.0),
 ];
 
 fn stats_json(s: &Samples) -> Value {
@@ -972,11 +964,10 @@ fn stats_json(s: &Samples) -> Value {
         "min_us": us(v.first().copied().unwrap_or(0)),
         "mean_us": if v.is_empty() { 0.0 } else { us(v.iter().sum::<u64>() / v.len() as u64) },
     });
-    for (k, q) in QS {
-        o[format!("{k}_us")] = if v.is_empty() {
-            Value::Null
-        } else {
-            json!(us(percentile(&v, q)))
+    for (k, p) in QS {
+        o[format!("{k}_us")] = match common::stats::percentile(&v, p) {
+            Some(ns) => json!(us(ns)),
+            None => Value::Null,
         };
     }
     if v.is_empty() {
