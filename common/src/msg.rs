@@ -34,7 +34,7 @@ pub fn monotonic_ns() -> u64 {
         .saturating_add(ts.tv_nsec as u64)
 }
 
-/// Why a [`Message::check`] rejected a message.
+/// Why a message's `check` (e.g. [`State::check`]) rejected it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MessageError {
     /// A dimension or count field exceeds the fixed capacity or the expected size.
