@@ -212,7 +212,7 @@ impl Controller {
                     &pb.qp,
                     ClarabelOptions {
                         tol: sc.qp_tol,
-                        max_iter: sc.qp_max_iter,
+                        max_iter: sc.qp_max_iter_for(QpBackend::Clarabel),
                     },
                 )
                 .map_err(|e| DesignError::Qp(e.to_string()))?,

@@ -472,7 +472,7 @@ impl StructuredOptions {
     pub fn from_config(sc: &common::scenario::SolverConfig) -> StructuredOptions {
         StructuredOptions {
             tol: sc.qp_tol,
-            max_iter: sc.qp_max_iter.max(60),
+            max_iter: sc.qp_max_iter_for(common::scenario::QpBackend::Structured),
             warm_start: sc.qp_warm_start,
             riccati: true,
             active_set: true,

@@ -187,7 +187,7 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                         qp,
                         StructuredOptions {
                             tol: opt.tol,
-                            max_iter: s.controller.solver.qp_max_iter.max(60),
+                            max_iter: s.controller.solver.qp_max_iter_for(QpBackend::Structured),
                             warm_start: false,
                             riccati: true,
                             active_set: false,
@@ -510,11 +510,10 @@ fn dropped_sign_rows_are_redundant() {
 /// whose plan replaces the current one only if it lowers V_N without raising
 /// the avoidance cost. On the UAV take-off towards two spheres at N = 150 (the
 /// horizon whose plans reach them) with every QP capped at 16 interior-point
-/// iterations (Clarabel with `qp_max_iter = 16`: the QPs end `MaxIterations`;
-/// the structured backend takes at least 60), trials that would have gone
-/// deeper into the spheres occur and are refused, and no step ends with a plan
-/// whose avoidance cost exceeds its candidate's, while the capped QPs still
-/// improve plans.
+/// iterations (Clarabel with `qp_max_iter = 16`: the QPs end `MaxIterations`),
+/// trials that would have gone deeper into the spheres occur and are refused,
+/// and no step ends with a plan whose avoidance cost exceeds its candidate's,
+/// while the capped QPs still improve plans.
 #[test]
 fn unconverged_plans_never_raise_the_avoidance_cost() {
     let Some(mut s) = uav_or_skip() else {
@@ -522,7 +521,7 @@ fn unconverged_plans_never_raise_the_avoidance_cost() {
     };
     s.controller.horizon = 150;
     s.controller.solver.qp_backend = QpBackend::Clarabel;
-    s.controller.solver.qp_max_iter = 16;
+    s.controller.solver.qp_max_iter = Some(16);
     s.validate().unwrap();
     let target = s.controller.target.clone();
     let mut ctl = Controller::from_scenario(&s).unwrap();
