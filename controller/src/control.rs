@@ -10,7 +10,7 @@ use crate::design::{Design, DesignError};
 use crate::penalty::KeepOut;
 use crate::problem::{CostParts, Plan, Problem};
 use crate::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
-use crate::qp_structured::{StructuredOptions, StructuredQp};
+use crate::qp::{StructuredOptions, StructuredQp};
 
 /// Margin by which every linearised avoidance row must be inactive at a QP
 /// solution for the one-QP optimality certificate of [`Controller::step`].
@@ -30,7 +30,7 @@ const CERT_MARGIN: f64 = 1e-6;
 /// Share of the SQP tolerance by which a QP must be able to lower V_N to be
 /// solved to the end ([`QpSolver::stop_at_value_bound`]): the bound is first
 /// order, and was measured to predict the decrease within 20 % (module docs of
-/// [`crate::qp_structured`]), so half the tolerance keeps the SQP's decision.
+/// [`crate::qp::structured`]), so half the tolerance keeps the SQP's decision.
 const NO_DESCENT_SHARE: f64 = 0.5;
 
 /// Status of one step.
@@ -217,8 +217,8 @@ impl Controller {
                 )
                 .map_err(|e| DesignError::Qp(e.to_string()))?,
             ),
-            // Solved one decade tighter than Clarabel's tolerance so that both
-            // agree to 1e-6 relative in objective (see qp_structured tests).
+            // The same tolerance as Clarabel (`qp_tol`); the structured backend's
+            // tests check that both agree to 1e-6 relative in objective.
             QpBackend::Structured => Box::new(
                 StructuredQp::new(&pb.qp, StructuredOptions::from_config(sc))
                     .map_err(|e| DesignError::Qp(e.to_string()))?,

@@ -63,9 +63,8 @@
 //! For ε = 2 (and μ > 0) the rows s ≥ 0 are not built: min μs² s.t. s ≥ ĝ already
 //! gives s = max(0, ĝ), so they are redundant (tested against the QP with them
 //! restored, `dropped_sign_rows_are_redundant`), and without them an interior-point
-//! method has no complementary pair (s ≥ ĝ, s ≥ 0) to resolve wherever ĝ ≈ 0. On the
-//! replayed UAV flight this took the step p99 from 6.55 to 4.4 ms. The w_i ≥ 0 rows
-//! of a keep-in region stay (w_i has no cost).
+//! method has no complementary pair (s ≥ ĝ, s ≥ 0) to resolve wherever ĝ ≈ 0. The
+//! w_i ≥ 0 rows of a keep-in region stay (w_i has no cost).
 //!
 //! The step from the current plan to the QP's plan is globalised by a
 //! backtracking line search on the **true** V_N (the model is linear, the hard
@@ -83,10 +82,10 @@
 //!   [`control`]). Away from obstacles this halves the QPs per step.
 //!   A QP whose iterate shows a lower bound on its optimal value at most
 //!   ½·`sqp_tol`·|V_N| below the current V_N (a corrected dual objective, see
-//!   [`qp_structured`]) stops there with [`qp::QpStatus::NoDescent`], and the loop
-//!   ends as converged without solving it: the confirming QP, which in the
-//!   replayed UAV flight never lowered V_N by `sqp_tol`, mostly ends at its warm
-//!   start or after one iteration.
+//!   [`qp::structured`]) stops there with [`qp::QpStatus::NoDescent`], and the loop
+//!   ends as converged without solving it: a QP that cannot lower V_N by the
+//!   SQP's own tolerance cannot change its decision, and the confirming QP
+//!   usually shows that at its warm start or after one iteration.
 //!
 //! * **Warm start** (Lemma 3 candidate): the previous plan shifted by one step,
 //!   u(N−1) = K(x(N) − x_a) + u_a, θ kept, states re-simulated from x̂. Cold:
@@ -97,23 +96,24 @@
 //!   step only q (target), A's values (linearisations) and b (x̂,
 //!   linearisations) change; P is constant. Both backends are set up once
 //!   and then receive only new values (tested against a rebuild).
-//! * **QP warm start.** The default backend ([`qp_structured`]) starts each QP
+//! * **QP warm start.** The default backend ([`qp::structured`]) starts each QP
 //!   from the last interior-point solution — of the previous SQP iteration or of
-//!   the previous step, unshifted (at Ts = 10 ms the plan barely moves; shifted
-//!   starts were measured and need 2–4× more iterations) — with the elastic
+//!   the previous step, unshifted (at a short sample time the plan barely moves,
+//!   and the unshifted primal–dual pair is consistent) — with the elastic
 //!   (avoidance) slacks of rows the new data violates raised until they hold, the
 //!   slacks recomputed, and only the smaller of each (s_i, λ_i) lifted so that
-//!   s_i λ_i ≥ μ_w = max(10× the last mean complementarity, 2e-4× the new primal
-//!   residual, 2e-3× the new dual residual, 1e-8): a whole replayed UAV flight
-//!   takes 2.41 interior-point iterations per step this way. A QP that ends unconverged hands on its best iterate, not its last.
+//!   s_i λ_i ≥ μ_w, a floor that grows with the last mean complementarity and with
+//!   the new data's primal and dual residuals at the old point (a QP that moved
+//!   far needs a wider neighbourhood of the central path). A QP that ends
+//!   unconverged hands on its best iterate, not its last.
 //!   Before that interior-point solve, the backend tries the last solution's
 //!   active set. It holds those rows as equalities, corrects the guess from the
 //!   signs, and accepts the result only by the interior-point method's own
-//!   convergence test. On the replayed flight this finishes 17 675 of 17 691 QPs,
-//!   at 1.64 factorisations per step instead of 2.41 interior-point iterations.
-//!   Its matrix depends only on the data and the guess, so a start whose guess
-//!   and data (outside the guess's rows) are those of the previous solve's last
-//!   factorisation skips it: 1.00 factorisations per step.
+//!   convergence test: a QP whose active set did not change, as between most QPs
+//!   of a closed loop, is then solved exactly by one factorisation. That matrix
+//!   depends only on the data and the guess, so a start whose guess and data
+//!   (outside the guess's rows) are those of the previous solve's last
+//!   factorisation skips even that one.
 //!   Clarabel 0.11 has no warm start.
 //! * **QP accuracy.** `qp_tol` (default 1e-8) bounds each row's primal residual
 //!   relative to that row and the duality gap relative to the whole cost: the
@@ -138,9 +138,10 @@
 //!   [`StepOutcome::refused_trials`]; test
 //!   `unconverged_plans_never_raise_the_avoidance_cost`). Converged QPs keep the
 //!   plain V_N line search, the paper's trade-off. This bounds what a cut
-//!   solve can do, not what the candidate it falls back to does: in realtime
-//!   at N = 125–150 (6 ms budget), where the take-off QPs do not fit and new
-//!   spheres appear on the plan, runs still collide (README, "Measured numbers").
+//!   solve can do, not what the candidate it falls back to does: a horizon too
+//!   long for the realtime budget, where the QPs do not fit while new obstacles
+//!   appear on the plan, can still end in a collision (README, "Measured
+//!   numbers").
 //! * **QP backend** behind [`qp::QpSolver`], variables ordered stage by stage
 //!   ([`qp::Layout`]): `structured` (default; a Riccati recursion over the
 //!   stage blocks with a block-tridiagonal-arrow LDLᵀ as its fallback,
@@ -154,7 +155,6 @@ pub mod invariant;
 pub mod penalty;
 pub mod problem;
 pub mod qp;
-pub mod qp_structured;
 pub mod runtime;
 
 pub use control::{Controller, DesignReport, Status, StepOutcome, check_scenario};

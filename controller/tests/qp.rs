@@ -9,7 +9,7 @@ use std::time::Duration;
 use common::msg::Obstacle;
 use common::scenario::QpBackend;
 use controller::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
-use controller::qp_structured::{StructuredOptions, StructuredQp};
+use controller::qp::structured::{Formulation, StructuredOptions, StructuredQp};
 use controller::{Controller, Status};
 use nalgebra::{DMatrix, DVector};
 
@@ -189,13 +189,15 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                             tol: opt.tol,
                             max_iter: s.controller.solver.qp_max_iter.max(60),
                             warm_start: false,
-                            riccati: true,
-                            active_set: false,
-                            reuse_factorisation: false,
-                            early_flips: false,
-                            partial_refactor: false,
-                            separate_steps_above: StructuredOptions::default().separate_steps_above,
-                            leave_cap: None,
+                            formulation: Formulation {
+                                riccati: true,
+                                active_set: false,
+                                reuse_factorisation: false,
+                                early_flips: false,
+                                partial_refactor: false,
+                                separate_steps_above: Formulation::default().separate_steps_above,
+                                leave_cap: None,
+                            },
                         },
                     )
                     .unwrap(),

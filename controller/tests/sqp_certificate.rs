@@ -133,7 +133,7 @@ impl controller::qp::QpSolver for AlmostOnly {
 #[test]
 fn almost_solved_qps_do_not_certify() {
     use controller::problem::Problem;
-    use controller::qp_structured::{StructuredOptions, StructuredQp};
+    use controller::qp::{StructuredOptions, StructuredQp};
     let s = scenario("ball_plate_t1.toml");
     let sc = &s.controller.solver;
     let mut real = Controller::from_scenario(&s).expect("controller");

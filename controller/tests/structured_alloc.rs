@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use common::scenario::Scenario;
 use controller::Controller;
 use controller::qp::QpSolver;
-use controller::qp_structured::{StructuredOptions, StructuredQp};
+use controller::qp::{StructuredOptions, StructuredQp};
 
 struct Counting;
 
@@ -72,25 +72,25 @@ fn update_and_solve_do_not_allocate() {
             let r = st.solve(Some(Instant::now() + Duration::from_secs(10)));
             assert!(r.status.converged(), "{name}: {:?}", r.status);
         }
-        let in_place = st.in_place_updates;
+        let in_place = st.stats.in_place_updates;
         assert!(
-            st.as_solved > 0,
+            st.stats.as_solved > 0,
             "{name}: the active-set start was not taken"
         );
         st.update(&near).expect("update");
-        assert_eq!(st.in_place_updates, in_place + 1, "{name}: not in place");
+        assert_eq!(st.stats.in_place_updates, in_place + 1, "{name}: not in place");
         st.warm_start_next(true);
         st.solve(Some(Instant::now() + Duration::from_secs(10)));
-        let rescaled = st.rows_rescaled;
+        let rescaled = st.stats.rows_rescaled;
         st.update(&rows).expect("update");
-        assert_eq!(st.in_place_updates, in_place + 2, "{name}: not in place");
+        assert_eq!(st.stats.in_place_updates, in_place + 2, "{name}: not in place");
         assert!(
-            st.rows_rescaled > rescaled,
+            st.stats.rows_rescaled > rescaled,
             "{name}: no row re-equilibrated"
         );
         st.solve(Some(Instant::now() + Duration::from_secs(10)));
         st.update(&far).expect("update");
-        assert_eq!(st.in_place_updates, in_place + 2, "{name}: in place");
+        assert_eq!(st.stats.in_place_updates, in_place + 2, "{name}: in place");
         st.solve(Some(Instant::now() + Duration::from_secs(10)));
         let r = st.solve(Some(Instant::now()));
         assert!(r.status.has_iterate());

@@ -117,7 +117,8 @@
 //! inverse is exact); the iterative refinement of the parent works against
 //! the unregularised matrix in both paths.
 
-use super::{BlockLdl, DYN_DELTA, DYN_EPS};
+use super::block_ldl::BlockLdl;
+use super::dense::{DYN_DELTA, DYN_EPS, bwd, comb_terms, dot2, fwd};
 use faer::linalg::matmul::matmul;
 use faer::reborrow::ReborrowMut;
 use faer::{Accum, MatMut, MatRef, Par};
@@ -855,7 +856,7 @@ impl Plan {
                 let (ub, ug) = u.split_at_mut(nx);
                 sub_matvec(ub, &self.pf[pv.pcoff..], wa);
                 for (a, g) in ug.iter_mut().enumerate() {
-                    *g = -super::dot2(&self.pf[pv.pcoff + (nx + a) * nx..][..nx], wa);
+                    *g = -dot2(&self.pf[pv.pcoff + (nx + a) * nx..][..nx], wa);
                 }
                 let (fr, fg) = fl.split_at_mut(nr);
                 sub_matvec(fr, &self.fdt[pv.fdoff..], &u[..nx]);
@@ -905,11 +906,11 @@ impl Plan {
         let ng = ldl.bsize(nb);
         let g0 = ldl.boff[nb];
         let gd = ldl.doff[nb];
-        BlockLdl::fwd(&ldl.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
+        fwd(&ldl.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
         for (v, d) in r[g0..g0 + ng].iter_mut().zip(&ldl.dinv[g0..g0 + ng]) {
             *v *= d;
         }
-        BlockLdl::bwd(&ldl.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
+        bwd(&ldl.m[gd..gd + ng * ng], ng, &mut r[g0..g0 + ng]);
         // back-substitution: stages 0 … N (X_k and the globals are solved when block k
         // is reached, so `fl` holds every value the block reads)
         for k in 0..nb {
@@ -930,7 +931,7 @@ impl Plan {
                 }
                 for i in 0..n0 {
                     let c = nu + i;
-                    let mut v = fl[c] - super::dot2(&tk[c * nt + nr..(c + 1) * nt], &fl[nr..]);
+                    let mut v = fl[c] - dot2(&tk[c * nt + nr..(c + 1) * nt], &fl[nr..]);
                     for (j, &xj) in x.iter().enumerate() {
                         let cj = nu + j;
                         v -= xj
@@ -1090,7 +1091,7 @@ fn sub_matvec(out: &mut [f64], a: &[f64], w: &[f64]) {
         .enumerate()
         .filter(|(_, wc)| **wc != 0.0)
         .map(|(c, &wc)| (-wc, c * n));
-    super::comb_terms::<false>(out, a, terms);
+    comb_terms::<false>(out, a, terms);
 }
 
 /// [`sub_matvec`] for N rows: Σ_c w_c A[:, c] is summed in a local [f64; N]

@@ -1,0 +1,1 @@
+//! Unit tests of the structured backend.
