@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use common::msg::Obstacle;
 use common::scenario::QpBackend;
-use controller::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
 use controller::qp::structured::{Formulation, StructuredOptions, StructuredQp};
+use controller::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
 use controller::{Controller, Status};
 use nalgebra::{DMatrix, DVector};
 

@@ -78,12 +78,20 @@ fn update_and_solve_do_not_allocate() {
             "{name}: the active-set start was not taken"
         );
         st.update(&near).expect("update");
-        assert_eq!(st.stats.in_place_updates, in_place + 1, "{name}: not in place");
+        assert_eq!(
+            st.stats.in_place_updates,
+            in_place + 1,
+            "{name}: not in place"
+        );
         st.warm_start_next(true);
         st.solve(Some(Instant::now() + Duration::from_secs(10)));
         let rescaled = st.stats.rows_rescaled;
         st.update(&rows).expect("update");
-        assert_eq!(st.stats.in_place_updates, in_place + 2, "{name}: not in place");
+        assert_eq!(
+            st.stats.in_place_updates,
+            in_place + 2,
+            "{name}: not in place"
+        );
         assert!(
             st.stats.rows_rescaled > rescaled,
             "{name}: no row re-equilibrated"

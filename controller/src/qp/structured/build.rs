@@ -9,8 +9,8 @@ use super::equilibration::Scaling;
 use super::iterate::Point;
 use super::kkt::{BlockShape, Kkt, KktAssembly};
 use super::kkt_map::{
-    KktMap, assembled_pattern, diag_last, kkt_map, pair_groups, partial_assembly_holds,
-    positions, riccati_copies, row_redo, stable_slacks,
+    KktMap, assembled_pattern, diag_last, kkt_map, pair_groups, partial_assembly_holds, positions,
+    riccati_copies, row_redo, stable_slacks,
 };
 use super::newton::{Direction, Work};
 use super::residuals::Products;
@@ -227,7 +227,12 @@ type LeafLists = (Vec<u32>, Vec<usize>, Vec<usize>, Vec<(u32, u32, u32)>);
 
 /// The block factorisation's storage and plan on the geometry `g` (`lend`: the
 /// leaves of each block; `nk`: the KKT size), and the KKT positions.
-fn block_ldl(g: Geometry, lend: Vec<usize>, leaves: LeafLists, nk: usize) -> (Vec<usize>, BlockLdl) {
+fn block_ldl(
+    g: Geometry,
+    lend: Vec<usize>,
+    leaves: LeafLists,
+    nk: usize,
+) -> (Vec<usize>, BlockLdl) {
     let (lown, lfree, lsp, lsch) = leaves;
     let nb = g.nb;
     let ng = g.boff[nb + 1] - g.boff[nb];

@@ -6,7 +6,6 @@ pub(super) const DYN_EPS: f64 = 1e-13;
 /// The magnitude a dynamically regularised pivot is given.
 pub(super) const DYN_DELTA: f64 = 1e-7;
 
-
 /// Σ a_i b_i c_i over the common length, in four independent partial sums:
 /// a single running sum is bound by the floating-point add latency.
 #[inline(always)]
@@ -137,14 +136,19 @@ fn below4(l: &[f64], n: usize, j: usize, t: usize) -> [&[f64]; 4] {
     [col(j), col(j + 1), col(j + 2), col(j + 3)]
 }
 
-
 /// Dense LDLᵀ in place of the column-major n×n block `m` (lower part used),
 /// left-looking: column j is updated by the finished columns k < j with
 /// L\[j,k\] ≠ 0 (so the sparse slack columns placed first in the block cost
 /// almost nothing), four columns per pass over column j, then its pivot is
 /// taken with dynamic regularisation by expected sign. On return the strict
 /// lower part holds the unit L, `d` the pivots.
-pub(super) fn factor_dense(m: &mut [f64], n: usize, d: &mut [f64], signs: &[i8], n_dyn: &mut usize) {
+pub(super) fn factor_dense(
+    m: &mut [f64],
+    n: usize,
+    d: &mut [f64],
+    signs: &[i8],
+    n_dyn: &mut usize,
+) {
     let m = &mut m[..n * n];
     let d = &mut d[..n];
     for j in 0..n {

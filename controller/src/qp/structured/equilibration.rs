@@ -86,12 +86,14 @@ impl StructuredQp {
     /// Ruiz passes; any other change triggers a full equilibration.
     fn scaling_holds(&mut self) -> bool {
         self.kkt_col_norms();
-        self.scale.nrm_d
+        self.scale
+            .nrm_d
             .iter()
             .zip(&self.scale.ref_d)
             .all(|(a, b)| norm_holds(*a, *b))
             && self
-                .scale.nrm_e
+                .scale
+                .nrm_e
                 .iter()
                 .zip(&self.scale.ref_e)
                 .all(|(a, b)| norm_holds(*a, *b))
@@ -140,7 +142,8 @@ impl StructuredQp {
         // cost scaling
         let mean_p = self.scale.mean_p;
         let q_inf = self
-            .given.q
+            .given
+            .q
             .iter()
             .zip(&self.scale.dsc)
             .fold(0.0f64, |a, (q, d)| a.max((q * d).abs()));
@@ -163,7 +166,12 @@ impl StructuredQp {
             self.data.q[j] = c * self.given.q[j] * self.scale.dsc[j];
         }
         self.data.q_inf = inf_norm(&self.data.q);
-        for (bi, (&b0, &e)) in self.data.b.iter_mut().zip(self.given.b.iter().zip(&self.scale.esc)) {
+        for (bi, (&b0, &e)) in self
+            .data
+            .b
+            .iter_mut()
+            .zip(self.given.b.iter().zip(&self.scale.esc))
+        {
             *bi = b0 * e;
         }
         if full || !self.asm.p_dest_unique {
@@ -188,7 +196,13 @@ impl StructuredQp {
             // D and E kept: only the cost scale c moved, which touches P's entries
             // alone (the regularisation and A_E at the same places are kept in
             // `base_fix`), so the 0.5 MB constant matrix is not rebuilt.
-            for ((&d, &f), &p) in self.asm.p_dest.iter().zip(&self.asm.base_fix).zip(&self.data.p_nzval) {
+            for ((&d, &f), &p) in self
+                .asm
+                .p_dest
+                .iter()
+                .zip(&self.asm.base_fix)
+                .zip(&self.data.p_nzval)
+            {
                 self.asm.base[d as usize] = f + p;
             }
         }

@@ -439,7 +439,13 @@ impl StructuredQp {
     /// Whether the predictor direction dz certifies dual infeasibility
     /// (P dz ≈ 0, A_E dz ≈ 0, A_I dz ≤ 0, qᵀdz < 0).
     fn check_dual_infeasible(&mut self) -> bool {
-        let qdz: f64 = self.data.q.iter().zip(&self.dir.dz).map(|(a, b)| a * b).sum();
+        let qdz: f64 = self
+            .data
+            .q
+            .iter()
+            .zip(&self.dir.dz)
+            .map(|(a, b)| a * b)
+            .sum();
         if qdz >= 0.0 {
             return false;
         }

@@ -126,9 +126,15 @@ impl StructuredQp {
                 for &l in &self.asm.ric_single[run(&self.asm.ric_single_ptr)] {
                     m[l as usize] = self.asm.base[l as usize];
                 }
-                self.asm.pairs.add_groups(m, &self.work.w, run(&self.asm.pairs.optr));
+                self.asm
+                    .pairs
+                    .add_groups(m, &self.work.w, run(&self.asm.pairs.optr));
             }
-            if !self.kkt.ldl.factor_riccati(&self.work.w, &self.data.a_nzval, redo, asm) {
+            if !self
+                .kkt
+                .ldl
+                .factor_riccati(&self.work.w, &self.data.a_nzval, redo, asm)
+            {
                 self.riccati_failed();
             }
             return;
@@ -270,7 +276,6 @@ impl StructuredQp {
             }
         }
     }
-
 }
 
 /// Unregularised reduced KKT times (vz, vy) into (oz, oy) for the barrier

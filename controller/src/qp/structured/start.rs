@@ -49,7 +49,9 @@ impl StructuredQp {
         // lower end 1 + ‖q‖∞ of its scale: a re-linearised row with a multiplier
         // fails the test anyway, and the products below cost as much as a
         // residual evaluation.
-        if !floor.is_finite() || self.scale.csc * self.upd.moved_dual > BOUND_DRES * (1.0 + self.data.q_inf) {
+        if !floor.is_finite()
+            || self.scale.csc * self.upd.moved_dual > BOUND_DRES * (1.0 + self.data.q_inf)
+        {
             return false;
         }
         let me = self.me;
@@ -173,7 +175,6 @@ impl StructuredQp {
         self.res.az_ok = true;
     }
 
-
     /// Cold start: (z, y) from the KKT system with unit weights, s = b_I − A_I z
     /// and λ = −s, both shifted positive and re-centred.
     pub(super) fn initial_point(&mut self) {
@@ -224,5 +225,4 @@ impl StructuredQp {
             *v = (*v + dl2).max(1e-8);
         }
     }
-
 }

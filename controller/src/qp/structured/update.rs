@@ -83,7 +83,8 @@ impl StructuredQp {
     fn find_changes(&mut self, data: &QpData) -> bool {
         if !self.scale.scaled
             || self
-                .given.q
+                .given
+                .q
                 .iter()
                 .zip(&data.q)
                 .any(|(a, b)| a.to_bits() != b.to_bits())
@@ -163,7 +164,12 @@ impl StructuredQp {
                 let j = j as usize;
                 let mut v = self.scale.pnorm_d[j];
                 for t in self.data.a_colptr[j]..self.data.a_colptr[j + 1] {
-                    v = v.max((a_new[t] * self.scale.esc[self.data.a_rowval[t] as usize] * self.scale.dsc[j]).abs());
+                    v = v.max(
+                        (a_new[t]
+                            * self.scale.esc[self.data.a_rowval[t] as usize]
+                            * self.scale.dsc[j])
+                            .abs(),
+                    );
                 }
                 norm_holds(v, self.scale.ref_d[j])
             });
@@ -209,7 +215,9 @@ impl StructuredQp {
                 }
             }
             // the last point's dual residual moves by (ΔA)ᵀλ (scaled, but for c)
-            let dl = ((a_new[t] - self.given.a[t]) * self.scale.dsc[j] * self.warm.lam[r - self.me]).abs();
+            let dl =
+                ((a_new[t] - self.given.a[t]) * self.scale.dsc[j] * self.warm.lam[r - self.me])
+                    .abs();
             self.upd.moved_dual = self.upd.moved_dual.max(dl);
             self.given.a[t] = a_new[t];
             let v = self.given.a[t] * self.scale.esc[r] * self.scale.dsc[j];
@@ -221,9 +229,18 @@ impl StructuredQp {
                 *p = v;
             }
         }
-        self.asm.pairs.refresh_some(&self.data.a_nzval, &self.upd.chg);
-        self.asm.pairs_def.refresh_some(&self.data.a_nzval, &self.upd.chg);
-        for (bi, (&b0, &e)) in self.data.b.iter_mut().zip(self.given.b.iter().zip(&self.scale.esc)) {
+        self.asm
+            .pairs
+            .refresh_some(&self.data.a_nzval, &self.upd.chg);
+        self.asm
+            .pairs_def
+            .refresh_some(&self.data.a_nzval, &self.upd.chg);
+        for (bi, (&b0, &e)) in self
+            .data
+            .b
+            .iter_mut()
+            .zip(self.given.b.iter().zip(&self.scale.esc))
+        {
             *bi = b0 * e;
         }
     }
