@@ -174,7 +174,7 @@ pub trait QpSolver: Send {
 }
 
 /// Counters of a [`QpSolver`] since its construction (diagnostics, for replays
-/// and telemetry; see the structured backend's module docs for the methods).
+/// and telemetry; `docs/structured-qp.md` describes the methods).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SolverCounters {
     /// Solves finished by the active-set start.

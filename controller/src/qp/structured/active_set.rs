@@ -8,11 +8,9 @@ use std::time::Instant;
 use super::StructuredQp;
 use super::residuals::Residuals;
 
-/// Barrier weight of a row guessed active (an equality, enforced by this
-/// penalty and the multiplier iteration).
+/// Barrier weight of a row guessed active: an equality, enforced with the multiplier iteration.
 pub(super) const AS_W: f64 = 1e8;
-/// Barrier weight of a row guessed inactive (λ = 0): it only keeps positive the
-/// pivots of variables whose every row is inactive; the iteration removes its bias.
+/// Barrier weight of a row guessed inactive: keeps pivots positive; the iteration removes its bias.
 pub(super) const AS_W_OFF: f64 = 1e-10;
 /// Factorisations (changes of guess + 1) before the interior-point method takes over.
 const AS_FACT_MAX: u32 = 8;
@@ -20,15 +18,11 @@ const AS_FACT_MAX: u32 = 8;
 const AS_SOLVES: usize = 4;
 /// Rows a change of guess after the first may drop at least (limited leaves).
 pub(super) const AS_LEAVE_MIN: usize = 4;
-/// Dual residual, relative to the tolerance, at which the multiplier iteration
-/// counts as converged.
+/// Relative dual residual (× tol) at which the multiplier iteration counts as settled.
 const AS_SETTLE_DRES: f64 = 1e-3;
-/// Early flips: the signs of a point are read once its relative residuals are
-/// within this multiple of the tolerance.
+/// Early flips: signs are read once the relative residuals are within this multiple of tol.
 const EARLY_FLIP_TOL: f64 = 10.0;
-/// A multiplier iteration that shrinks the primal residual by less than this
-/// factor in one solve, while it is above [`EARLY_FLIP_TOL`]·tol, meets rows that
-/// cannot all hold, and hands over to the interior-point method at once.
+/// Least contraction per solve above 10·tol: a slower multiplier iteration meets inconsistent rows.
 const AS_STALL: f64 = 0.1;
 
 /// The active-set start's state, kept across solves.

@@ -1,7 +1,7 @@
 //! Dense kernels of the stage blocks: the LDLᵀ of a block, its triangular
 //! solves, and the short dot products and linear combinations they run on.
 
-/// Pivots of this size or of the wrong sign are regularised dynamically.
+/// Pivots within this of zero, or of the wrong sign, are regularised dynamically.
 pub(super) const DYN_EPS: f64 = 1e-13;
 /// The magnitude a dynamically regularised pivot is given.
 pub(super) const DYN_DELTA: f64 = 1e-7;

@@ -11,30 +11,25 @@ use super::iterate::{advance, max_step, step_to_boundary};
 use super::residuals::Residuals;
 use crate::qp::{QpOutcome, QpStatus};
 
-/// Merit above which the primal and dual variables take separate step lengths
-/// (the default of `Formulation::separate_steps_above`).
+/// Merit above which the primal and dual variables take separate step lengths.
 pub(super) const SEPARATE_STEPS_ABOVE: f64 = 1e-4;
-/// Merit (max of relative residuals and gap) below which the KKT solves are refined.
+/// Merit below which the KKT solves are refined (W then spans many decades).
 const REFINE_BELOW: f64 = 1e-4;
 /// Merit accepted as [`QpStatus::AlmostSolved`] when the iteration stalls or breaks down.
 const REDUCED_TOL: f64 = 1e-5;
-/// Best merit, as a multiple of the tolerance, from which the first iteration that
-/// fails to improve it ends the solve (there a worse merit is a breakdown, not a detour).
+/// Best merit (× tol) from which one iteration without improvement ends the solve.
 const STALL_NEAR: f64 = 10.0;
 /// Step length below which an iteration counts as crawling.
 const CRAWL_ALPHA: f64 = 0.05;
 /// Crawling iterations in a row that trigger the one re-centring per solve.
 const CRAWL_STEPS: u32 = 3;
-/// Fraction to the boundary of the step length.
+/// Fraction to the boundary of the step length (cold starts, early iterations).
 const TAU: f64 = 0.99;
-/// Fraction to the boundary once the merit is below [`REFINE_BELOW`], and in
-/// every iteration of a warm-started solve.
+/// Fraction to the boundary late in a solve and in every iteration of a warm solve.
 const TAU_LATE: f64 = 0.9999;
-/// Largest relative primal residual at which an iterate may prove a value bound
-/// ([`QpSolver::stop_at_value_bound`](crate::qp::QpSolver::stop_at_value_bound)).
+/// Largest relative primal residual at which an iterate may prove a value bound.
 pub(super) const BOUND_PRES: f64 = 1e-4;
-/// Largest relative dual residual at which an iterate may prove a value bound:
-/// the bound is first-order in it.
+/// Largest relative dual residual at which an iterate may prove a value bound (first order in it).
 pub(super) const BOUND_DRES: f64 = 1e-5;
 
 /// The state of one solve across its interior-point iterations.

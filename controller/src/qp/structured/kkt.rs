@@ -9,9 +9,7 @@ use super::pairs::PairGroups;
 
 /// Largest number of iterative-refinement corrections per direction.
 const IR_MAX: usize = 3;
-/// Refinement stops once a correction fails to shrink the KKT residual below
-/// this fraction of the previous one (the residual is at its rounding floor),
-/// and a correction that grew it is undone.
+/// Refinement stops when a correction fails to shrink the residual below this fraction of the last.
 const IR_STALL: f64 = 0.5;
 
 /// Where the diagonal blocks sit in the dense KKT storage.

@@ -8,8 +8,7 @@ use super::riccati;
 use super::structure::{Entries, Geometry};
 use crate::qp::{QpData, QpError};
 
-/// Static regularisation of the equilibrated KKT matrix: +δ on the primal
-/// diagonal, −δ on the multipliers' (keeps the matrix quasi-definite).
+/// Static regularisation ±δ of the equilibrated KKT matrix (keeps it quasi-definite).
 const STATIC_REG: f64 = 1e-11;
 /// Shortest run of the Riccati assembly's copy list that is copied as a slice.
 const RUN_MIN: usize = 16;

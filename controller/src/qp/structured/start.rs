@@ -6,16 +6,13 @@ use super::ipm::{BOUND_DRES, BOUND_PRES};
 
 /// Warm start: complementarity floor relative to the last point's mean s∘λ.
 const WARM_MU_FACTOR: f64 = 10.0;
-/// Warm start: complementarity floor per unit of the new primal residual at the
-/// old point (a QP that moved far needs a wider neighbourhood of the central path).
+/// Warm start: floor per unit of the new primal residual (a far move needs a wider neighbourhood).
 const WARM_MU_RESIDUAL: f64 = 2e-4;
-/// Warm start: complementarity floor per unit of the new dual residual at the old
-/// point, relative like the dual test.
+/// Warm start: floor per unit of the new dual residual, relative like the dual test.
 const WARM_MU_DUAL: f64 = 2e-3;
 /// Warm start: absolute complementarity floor.
 const WARM_MU_MIN: f64 = 1e-8;
-/// Warm start after a failed active-set start: the primal-residual factor of μ_w,
-/// in place of [`WARM_MU_RESIDUAL`] (the QP moved too far for the last active set).
+/// Warm start after a failed active-set start: the primal-residual factor (the QP moved far).
 const WARM_MU_RESIDUAL_AS: f64 = 0.1;
 
 impl StructuredQp {

@@ -16,10 +16,13 @@ struct Offsets {
     nsl: usize,
 }
 
-/// Column roles inside a block.
+/// Column role: an input or slack, factorised densely (U_k).
 const ROLE_U: u8 = 0;
+/// Column role: a state of the pairs of the block before (X_k).
 const ROLE_X: u8 = 1;
+/// Column role: a multiplier of the block's pairs (λ_k).
 const ROLE_LAMBDA: u8 = 2;
+/// Column role: a slack eliminated in closed form.
 const ROLE_SLACK: u8 = 3;
 
 impl Plan {

@@ -7,9 +7,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 
 use crate::qp::structured::dense::comb_terms;
 
-/// Largest product m·n·k that faer multiplies with its small-matrix kernels
-/// (runtime-dispatched SIMD, no workspace); larger ones go to a blocked path
-/// that allocates.
+/// Largest m·n·k that faer multiplies with its allocation-free small-matrix kernels.
 const MM_SMALL: usize = 16 * 16 * 16;
 
 /// dst ← accum(dst) + α · lhs · rhs by faer, split in halves along its largest

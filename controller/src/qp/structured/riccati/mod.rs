@@ -26,14 +26,10 @@ mod solve;
 #[cfg(test)]
 mod tests;
 
-/// Largest ratio of a state's diagonal before and after the Schur update of its
-/// block's inputs and slacks that the Riccati factorisation accepts (ten digits
-/// lost); beyond it the iteration takes the generic factorisation, whose order
-/// (states before their slacks) has no such cancellation.
+/// Largest diagonal loss (ten digits) the Riccati path accepts; beyond it, the generic order.
 const RIC_CANCEL: f64 = 1e10;
 
-/// Width of a stage block from which its work matrix is cleared column by
-/// column (lower triangle only) instead of whole.
+/// Width from which a stage's work matrix is cleared on its lower triangle only.
 const TRI_FILL_MIN: usize = 16;
 
 /// An inequality row of a closed-form slack v: β v (+ α x_j) ≤ b.
@@ -103,7 +99,7 @@ struct Blk {
     /// The block's closed-form slacks.
     sl: Vec<Sl>,
     /// Block 0 only: the pairs (x_i, ν_i) of the initial-state rows x(0) = x̂,
-    /// eliminated with their explicit inverse (module docs, "Block 0"). Their
+    /// eliminated with their explicit inverse (`docs/structured-qp.md`, "Block 0"). Their
     /// states are T rows nu..nu + n0, their multipliers nu + n0..nu + 2·n0
     /// (nr = nu + 2·n0); `e0loc` holds each pair's entry e_i = KKT\[ν_i, x_i\].
     n0: usize,

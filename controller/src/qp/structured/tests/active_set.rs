@@ -208,10 +208,9 @@ fn factorisation_reuse_follows_the_moved_rows() {
     );
 }
 
-/// The polish (`docs/structured-qp.md`, "Termination") on its own. The closed-loop chains
-/// no longer stall often enough to exercise it (the ball-on-plate t2 chain had
-/// one or two stalls before the warm start after a failed active-set start
-/// changed, none after), so it is driven directly: interior-point iterates of
+/// The polish (`docs/structured-qp.md`, "Termination") on its own. The
+/// closed-loop chains rarely stall, so it is driven directly: interior-point
+/// iterates of
 /// recorded ball-on-plate t2 and UAV QPs, cold and stopped one to four
 /// iterations before convergence, go through `active_set_polish`. Every one it
 /// finishes must match Clarabel to 1e-6 and be feasible to qp_tol,

@@ -132,8 +132,8 @@ fn value_bound_at_the_last_point_stops_only_below_the_optimum() {
 /// Separate primal and dual step lengths against one length for both (the
 /// second formulation), on cold solves, where every QP runs the whole
 /// interior-point method: recorded closed-loop QPs of the UAV with 8 spheres
-/// and of both ball-on-plate scenarios, each matching Clarabel to the issue's
-/// 1e-6 with either setting.
+/// and of both ball-on-plate scenarios, each matching Clarabel to 1e-6 with
+/// either setting.
 #[test]
 fn separate_step_lengths_match_clarabel() {
     let cases = [
