@@ -142,8 +142,6 @@ impl ScaledData {
         }
     }
 
-    /// Assembles and factorises the reduced KKT matrix for the current W: by the
-
     /// out += c · (row r of A) over that row's entries (the scaled A, by rows).
     pub(super) fn add_row(&self, r: usize, c: f64, out: &mut [f64]) {
         for e in self.ar_ptr[r]..self.ar_ptr[r + 1] {

@@ -99,8 +99,6 @@ impl StructuredQp {
                 .all(|(a, b)| norm_holds(*a, *b))
     }
 
-    /// The update of [`QpSolver::update`] when only a few inequality entries of A
-
     /// Ruiz equilibration of the KKT matrix [P Aᵀ; A 0] (as in Clarabel and OSQP):
     /// D and E are refined [`RUIZ_ITERS`] times by the inverse square roots of the
     /// column norms, clamped to [1e-4, 1e4]; then the cost is scaled by

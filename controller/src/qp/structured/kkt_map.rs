@@ -224,9 +224,9 @@ pub(super) fn stable_slacks(
     slacks
 }
 
-/// Per inequality row: the stage blocks its weight enters (its last stage block
-/// + 1, through a leaf's neighbours for a leaf; 0 for a row on the globals
-/// only), for the partial refactorisation.
+/// Per inequality row: the number of leading stage blocks its weight enters
+/// (its last stage block plus one, through a leaf's neighbours for a leaf; 0
+/// for a row on the globals only), for the partial refactorisation.
 pub(super) fn row_redo(data: &QpData, g: &Geometry) -> Vec<u32> {
     let n = data.layout.nvar;
     let me = data.n_eq;
