@@ -1,7 +1,7 @@
 //! `ipc-bench --quick` end to end: the tool spawns its pong peer for every transport and
 //! payload, and its table and JSON are complete and self-consistent. No timing is
 //! asserted — only the structure of the report and the arithmetic it claims (percentile
-//! order, counts, ratios).
+//! order, counts, ratios). Bad flag values are refused with an error naming the flag.
 
 use std::process::Command;
 
@@ -135,4 +135,41 @@ fn quick_run_reports_every_mode() {
             }
         }
     }
+}
+
+/// A bad flag value is refused by the parser before anything runs, with an error
+/// naming the flag and the value; `--help` says that every setting is a flag.
+#[test]
+fn bad_flag_values_are_named() {
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_ipc-bench"))
+            .args(args)
+            .output()
+            .expect("run ipc-bench")
+    };
+    for (flag, value) in [
+        ("--rates", "0"),
+        ("--rates", "100,fast"),
+        ("--paced-secs", "-1"),
+        ("--case-secs", "inf"),
+        ("--rounds", "0"),
+        ("--n-b2b", "0"),
+        ("--fifo", "100"),
+        ("--transports", "tcp"),
+    ] {
+        let out = run(&[flag, value]);
+        assert!(!out.status.success(), "{flag} {value} accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        let shown = value.rsplit(',').next().unwrap_or(value);
+        assert!(
+            err.contains(flag) && err.contains(&format!("'{shown}'")),
+            "{flag} {value}: {err}"
+        );
+    }
+    let help = run(&["--help"]);
+    assert!(help.status.success());
+    assert!(
+        String::from_utf8_lossy(&help.stdout).contains("Every setting is a flag"),
+        "--help does not say how the tool is configured"
+    );
 }

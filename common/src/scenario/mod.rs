@@ -12,6 +12,10 @@
 //! * `[sensor]` (optional) — [`SensorConfig`]: map, range, mode, beams.
 //!
 //! Units are SI throughout: seconds, metres, radians, newtons, kilograms.
+//!
+//! Each section's types live in their own submodule (`run`, `plant`, `controller`
+//! with `avoidance` and `solver`, `sensor`), the checks in `validate`; every type
+//! is re-exported here.
 
 use std::path::{Path, PathBuf};
 

@@ -117,13 +117,13 @@ pub struct Args {
     #[arg(long, default_value_t = 20_000, value_parser = count())]
     pub n_b2b: usize,
     /// Duration of each paced case in seconds (n = rate × seconds, at least 50).
-    #[arg(long, default_value_t = 6.0, value_parser = seconds)]
+    #[arg(long, default_value_t = 6.0, value_parser = seconds, allow_negative_numbers = true)]
     pub paced_secs: f64,
     /// Cap on round trips per paced case (≥ 1; keeps 1 kHz cases short).
     #[arg(long, default_value_t = 5_000, value_parser = count())]
     pub n_paced_max: usize,
     /// Wall-clock cap per case in seconds (over all rounds); a case that hits it reports the samples it has.
-    #[arg(long, default_value_t = 10.0, value_parser = seconds)]
+    #[arg(long, default_value_t = 10.0, value_parser = seconds, allow_negative_numbers = true)]
     pub case_secs: f64,
     /// Split every case into this many rounds (≥ 1), rotating the transport order per round.
     #[arg(long, default_value_t = 3, value_parser = count())]
