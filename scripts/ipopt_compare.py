@@ -29,7 +29,7 @@ decision variables u(0..N-1), x(1..N), theta with (x_a, u_a) = M_theta theta):
 Both variants run by default (--variants soft,hard), one table row each.
 
 Every solution (ours and IPOPT's) is then evaluated with one function that mirrors
-`Problem::cost` in controller/src/problem.rs (states re-simulated from x, exact maxima
+`Problem::cost` in controller/src/problem/evaluate.rs (states re-simulated from x, exact maxima
 instead of slacks). The table's relative V_N difference is (V_ipopt - V_ours) /
 max(|V_ours|, 1e-6 max_k |V_ours|), positive = IPOPT worse, over the steps IPOPT solved
 (the floor: at the set point both costs are ~1e-7, at the solvers' tolerance). The column
