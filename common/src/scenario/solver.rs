@@ -82,3 +82,29 @@ impl SolverConfig {
             .unwrap_or_else(|| backend.default_qp_max_iter())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{QpBackend, SolverConfig};
+    use crate::scenario::Scenario;
+
+    /// Absent, the cap is the backend's default; given, it is used as is; 0 is
+    /// rejected by validation, naming the field.
+    #[test]
+    fn qp_max_iter_defaults_per_backend() {
+        let mut s = SolverConfig::default();
+        assert_eq!(s.qp_max_iter, None);
+        assert_eq!(s.qp_max_iter_for(QpBackend::Structured), 60);
+        assert_eq!(s.qp_max_iter_for(QpBackend::Clarabel), 50);
+        s.qp_max_iter = Some(16);
+        assert_eq!(s.qp_max_iter_for(QpBackend::Structured), 16);
+        assert_eq!(s.qp_max_iter_for(QpBackend::Clarabel), 16);
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios/ball_plate_t1.toml");
+        let mut sc = Scenario::load(&path).expect("scenario");
+        assert_eq!(sc.controller.solver.qp_max_iter, None);
+        sc.controller.solver.qp_max_iter = Some(0);
+        let e = sc.validate().expect_err("qp_max_iter = 0 accepted");
+        assert_eq!(e.field(), Some("controller.solver.qp_max_iter"));
+    }
+}
