@@ -1,4 +1,4 @@
-//! Criterion benches of one controller step (issue 3).
+//! Criterion benches of one controller step.
 //!
 //! * ball-on-plate (N = 8), warm and cold;
 //! * UAV (N = 50, 12 states, 4 inputs) with 0, 2 and 8 sphere obstacles, warm
@@ -14,7 +14,7 @@
 //!   one QP per step (`uav_contact_*`): the plans of both horizons touch them
 //!   (with 3 SQP iterations the N = 150 plans from the first step, the N = 50
 //!   plans from step 26: 60 and 34 of the 60 steps), so the pair compares QPs of
-//!   one kind (issue 11's "cost grows linearly in N").
+//!   one kind (the cost's growth in N).
 //!
 //! Before the criterion runs, a plain timing pass prints median / p99 wall
 //! clock, SQP iteration and factorisation counts per step over a recorded closed loop
@@ -25,52 +25,25 @@
 use std::time::{Duration, Instant};
 
 use common::msg::Obstacle;
-use common::scenario::Scenario;
+use common::scenario::{QpBackend, Scenario};
 use controller::Controller;
+use controller::testing::{self, Spheres, record_states};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 /// Loads a scenario; `QP_BACKEND=clarabel|structured` overrides its QP backend.
 fn scenario(name: &str) -> Scenario {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("scenarios")
-        .join(name);
-    let mut s = Scenario::load(p).expect("scenario");
+    let mut s = testing::load(name);
     match std::env::var("QP_BACKEND").as_deref() {
-        Ok("structured") => {
-            s.controller.solver.qp_backend = common::scenario::QpBackend::Structured
-        }
-        Ok("clarabel") => s.controller.solver.qp_backend = common::scenario::QpBackend::Clarabel,
-        _ => {}
+        Err(_) => {}
+        Ok("structured") => s.controller.solver.qp_backend = QpBackend::Structured,
+        Ok("clarabel") => s.controller.solver.qp_backend = QpBackend::Clarabel,
+        Ok(v) => panic!("QP_BACKEND = {v:?}: expected \"clarabel\" or \"structured\""),
     }
     s
 }
 
-/// Obstacles seen at a state, given the target.
-type ObstacleFn<'a> = dyn Fn(&[f64], &[f64]) -> Vec<Obstacle> + 'a;
-
-/// Closed loop on the linear prediction model; returns the visited states.
-fn record_states(s: &Scenario, steps: usize, obstacles: &ObstacleFn<'_>) -> Vec<Vec<f64>> {
-    let mut ctl = Controller::from_scenario(s).expect("design");
-    let d = ctl.design().clone();
-    let target = s.controller.target.clone();
-    let mut x = s.plant.x0.clone();
-    let mut out = Vec::with_capacity(steps);
-    for _ in 0..steps {
-        out.push(x.clone());
-        let obs = obstacles(&x, &target);
-        let u = ctl
-            .step(&x, &obs, &target, Duration::from_secs(1))
-            .u
-            .clone();
-        x = d.predict(&x, &u);
-    }
-    out
-}
-
-/// `n` spheres of radius 2 about 3 m ahead of the UAV, towards the target.
-fn spheres_ahead(n: usize) -> impl Fn(&[f64], &[f64]) -> Vec<Obstacle> {
-    move |x: &[f64], t: &[f64]| controller::penalty::spheres_ahead(n, x, t)
-}
+/// The recording's budget per step.
+const RECORD_BUDGET: Duration = Duration::from_secs(1);
 
 struct Case {
     ctl: Controller,
@@ -82,11 +55,14 @@ struct Case {
 }
 
 impl Case {
+    /// The window with `n_obs` spheres placed anew 3 m ahead of every step.
     fn new(s: &Scenario, n_obs: usize, steps: usize, cold: bool) -> Case {
-        let f = spheres_ahead(n_obs);
-        Case::with_obstacles(
+        Case::with_spheres(
             s,
-            &|x, t| if n_obs == 0 { vec![] } else { f(x, t) },
+            &Spheres::Moving {
+                n: n_obs,
+                ahead: 3.0,
+            },
             steps,
             cold,
         )
@@ -94,17 +70,16 @@ impl Case {
     /// The window with `n_obs` spheres fixed in the world, `ahead` metres ahead of
     /// the start towards the target.
     fn fixed_spheres(s: &Scenario, n_obs: usize, ahead: f64, steps: usize) -> Case {
-        let start = s.plant.x0.clone();
-        let set =
-            controller::penalty::spheres_at_distance(n_obs, &start, &s.controller.target, ahead);
-        Case::with_obstacles(s, &|_, _| set.clone(), steps, false)
+        let set = Spheres::fixed(n_obs, &s.plant.x0, &s.controller.target, ahead);
+        Case::with_spheres(s, &set, steps, false)
     }
-    fn with_obstacles(s: &Scenario, f: &ObstacleFn<'_>, steps: usize, cold: bool) -> Case {
-        let states = record_states(s, steps, f);
+    fn with_spheres(s: &Scenario, spheres: &Spheres, steps: usize, cold: bool) -> Case {
+        let states = record_states(s, steps, RECORD_BUDGET, &|x, t| spheres.at(x, t))
+            .expect("the window records");
         let target = s.controller.target.clone();
-        let obs = states.iter().map(|x| f(x, &target)).collect();
+        let obs = states.iter().map(|x| spheres.at(x, &target)).collect();
         Case {
-            ctl: Controller::from_scenario(s).unwrap(),
+            ctl: Controller::from_scenario(s).expect("design"),
             states,
             obs,
             target,
@@ -170,11 +145,6 @@ fn benches(c: &mut Criterion) {
         g.bench_function(&label, |b| b.iter(|| case.step()));
     }
     let uav = scenario("uav_cluttered.toml");
-    if Controller::from_scenario(&uav).is_err() {
-        println!("[summary] UAV scenario does not build a controller; UAV benches skipped");
-        g.finish();
-        return;
-    }
     for n_obs in [0usize, 2, 8] {
         for (tag, sqp, cold) in [
             ("warm", 3u32, false),

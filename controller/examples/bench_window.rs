@@ -1,137 +1,142 @@
-//! The N-scaling window of `benches/controller_step.rs` without criterion: the
-//! UAV take-off with 2 spheres about 3 m ahead, one QP per step, 60 recorded
-//! steps replayed in cycles with a cold start at each cycle's first step, as the
-//! bench does (issue 11: "N = 150 within 3.5× the N = 50 time").
-//!
-//! Two kinds of sphere sets. `SPHERES=moving` (the default, the bench's
-//! `uav_obs2_1qp_N*`): at every step the spheres are placed anew `AHEAD` metres
-//! (3) ahead of that step's state, so they retreat with the UAV; only plans that
-//! reach `AHEAD` − 2 m ever touch them (at N = 150, not at N = 50).
-//! `SPHERES=static` (the bench's `uav_contact_*` with `AHEAD=2`): placed once,
-//! `AHEAD` metres ahead of the start, and fixed in the world as a sensed
-//! obstacle is. With `AHEAD=2` the plans of both horizons touch them (at N = 150
-//! from the first step, at N = 50 from step 26 with 3 SQP iterations), so the
-//! two horizons solve QPs of one kind. The report counts the steps whose plan
-//! pays the avoidance penalty.
+//! The N-scaling window of `benches/controller_step.rs` without criterion, for
+//! wall-clock and callgrind measurements: see `--help`.
 //!
 //! ```text
-//! NH=150 REPS=12 cargo run --release -p controller --example bench_window
+//! cargo run --release -p controller --example bench_window -- --horizon 150 --reps 12
 //! ```
-//!
-//! Prints the factorisations per step of the last cycle and, with 3 cycles or
-//! more, the wall time per step (the first cycle dropped, then the least and the
-//! median over the others); with 2 or more, the percentiles of the single steps'
-//! wall times over the cycles after the first. `NH` sets the horizon (50), `REPS` the cycles (2),
-//! `OBS` the spheres (2; `OBS=0`: the take-off recorded and replayed without obstacles),
-//! `SQP` the SQP iterations per step (1, as the bench; the scenario's default is 3),
-//! `SPHERES` and `AHEAD` the spheres (above), `STEPS` the recorded steps (60),
-//! `PER=1` prints every step of the last cycle, `RUST_LOG=controller=trace`
-//! the solver's iterations (stderr). Under callgrind
-//! (`--toggle-collect='*Controller::step*'`) a run with `REPS=2` minus one with
-//! `REPS=1` is one cycle's instruction count (the recording pass counts too).
 
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
-use common::scenario::Scenario;
+use anyhow::Context;
+use clap::{Parser, ValueEnum};
+use common::msg::Obstacle;
 use controller::Controller;
-use controller::penalty::spheres_at_distance;
+use controller::testing::{self, Spheres, record_states};
 
-/// The bench's sphere count, recorded steps and sphere distance (m).
-const OBSTACLES: usize = 2;
-const STEPS: usize = 60;
-const AHEAD: f64 = 3.0;
 /// A budget no step reaches (counts must not depend on the timing, even under
 /// valgrind).
 const BUDGET: Duration = Duration::from_secs(1000);
 
-/// An integer of at least `min` from the environment variable `name`, else
-/// `default`.
-fn env_usize(name: &str, default: usize, min: usize) -> anyhow::Result<usize> {
-    match std::env::var(name) {
-        Err(_) => Ok(default),
-        Ok(v) => match v.parse::<usize>() {
-            Ok(n) if n >= min => Ok(n),
-            _ => bail!("{name} = {v:?}: expected an integer of at least {min}"),
-        },
+/// The UAV take-off with 2 spheres about 3 m ahead, one QP per step: the
+/// recorded steps replayed in cycles, with a cold start at each cycle's first
+/// step, as the criterion bench does.
+///
+/// Two kinds of sphere sets. `--spheres moving` (the bench's `uav_obs2_1qp_N*`):
+/// at every step the spheres are placed anew `--ahead` metres ahead of that
+/// step's state, so they retreat with the UAV; only plans that reach
+/// `--ahead` − 2 m touch them. `--spheres static` (the bench's `uav_contact_*`
+/// with `--ahead 2`): placed once, `--ahead` metres ahead of the start, and
+/// fixed in the world as a sensed obstacle is, so that the plans of short and
+/// long horizons touch them and solve QPs of one kind.
+///
+/// Prints the factorisations per step of the last cycle, the steps whose plan
+/// pays the avoidance penalty and, with 3 cycles or more, the wall time per step
+/// (the first cycle dropped, then the least and the median over the others);
+/// with 2 or more, the percentiles of the single steps' wall times over the
+/// cycles after the first. `RUST_LOG=controller=trace` prints the solver's
+/// iterations (stderr). Under callgrind (`--toggle-collect='*Controller::step*'`)
+/// a run with `--reps 2` minus one with `--reps 1` is one cycle's instruction
+/// count (the recording pass counts too).
+#[derive(Parser, Debug)]
+#[command(verbatim_doc_comment)]
+struct Args {
+    /// The prediction horizon N.
+    #[arg(long, default_value_t = 50, value_parser = at_least_one)]
+    horizon: usize,
+    /// Cycles over the recorded steps.
+    #[arg(long, default_value_t = 2, value_parser = at_least_one)]
+    reps: usize,
+    /// Spheres (0: the take-off recorded and replayed without obstacles).
+    #[arg(long, default_value_t = 2)]
+    obstacles: usize,
+    /// SQP iterations per step (the bench's 1; the scenario's default is 3).
+    #[arg(long, default_value_t = 1, value_parser = at_least_one)]
+    sqp_iters: usize,
+    /// Whether the spheres move with the UAV or stay where they were placed.
+    #[arg(long, value_enum, default_value_t = Placement::Moving)]
+    spheres: Placement,
+    /// Distance of the spheres ahead, m (≥ 0).
+    #[arg(long, default_value_t = 3.0, value_parser = distance)]
+    ahead: f64,
+    /// Recorded steps.
+    #[arg(long, default_value_t = 60, value_parser = at_least_one)]
+    steps: usize,
+    /// Print every step of the last cycle.
+    #[arg(long)]
+    per_step: bool,
+}
+
+/// Where the spheres are.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Placement {
+    /// Placed anew ahead of every step's state.
+    Moving,
+    /// Placed once ahead of the start.
+    Static,
+}
+
+/// An integer of at least 1.
+fn at_least_one(v: &str) -> Result<usize, String> {
+    match v.parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err("expected an integer of at least 1".into()),
     }
 }
 
-fn main() -> anyhow::Result<()> {
-    // `RUST_LOG=controller=trace` prints the solver's iterations (to stderr)
-    if let Ok(f) = tracing_subscriber::EnvFilter::try_from_default_env() {
-        tracing_subscriber::fmt()
-            .with_env_filter(f)
-            .with_target(false)
-            .with_writer(std::io::stderr)
-            .init();
+/// A finite distance of at least 0 m.
+fn distance(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(a) if a.is_finite() && a >= 0.0 => Ok(a),
+        _ => Err("expected a distance in metres (≥ 0)".into()),
     }
-    let horizon = env_usize("NH", 50, 1)?;
-    let n_obs = env_usize("OBS", OBSTACLES, 0)?;
-    let reps = env_usize("REPS", 2, 1)?;
-    let per_step = std::env::var("PER").is_ok();
-    let steps = env_usize("STEPS", STEPS, 1)?;
-    let fixed = match std::env::var("SPHERES").as_deref() {
-        Err(_) | Ok("moving") => false,
-        Ok("static") => true,
-        Ok(v) => bail!("SPHERES = {v:?}: expected \"moving\" or \"static\""),
+}
+
+/// What the last cycle and the timed cycles measured.
+struct Measured {
+    /// Mean wall time per step of every cycle, ms.
+    cycle_ms: Vec<f64>,
+    /// Every step's wall time in the cycles after the first, ms.
+    step_ms: Vec<f64>,
+    /// Factorisations in the last cycle.
+    facts: u64,
+    /// Steps of the last cycle whose plan pays the avoidance penalty.
+    touching: usize,
+}
+
+/// Runs the cycles; the per-step lines of the last cycle go to `report` (no
+/// output inside the timed cycles).
+fn run_cycles(
+    ctl: &mut Controller,
+    states: &[Vec<f64>],
+    obstacles: &[Vec<Obstacle>],
+    target: &[f64],
+    args: &Args,
+    report: &mut String,
+) -> anyhow::Result<Measured> {
+    let (reps, steps) = (args.reps, states.len());
+    let mut m = Measured {
+        cycle_ms: Vec::with_capacity(reps),
+        step_ms: Vec::with_capacity(steps * reps.saturating_sub(1)),
+        facts: 0,
+        touching: 0,
     };
-    let ahead = match std::env::var("AHEAD") {
-        Err(_) => AHEAD,
-        Ok(v) => match v.parse::<f64>() {
-            Ok(a) if a.is_finite() && a >= 0.0 => a,
-            _ => bail!("AHEAD = {v:?}: expected a distance in metres (≥ 0)"),
-        },
-    };
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/uav_cluttered.toml");
-    let mut s = Scenario::load(&path).with_context(|| format!("{}", path.display()))?;
-    s.controller.horizon = horizon;
-    s.controller.solver.max_sqp_iters = env_usize("SQP", 1, 1)? as u32;
-    s.validate().context("scenario with the horizon changed")?;
-    let target = s.controller.target.clone();
-    // the recorded states, on the linear prediction model (as the bench)
-    let mut ctl = Controller::from_scenario(&s)?;
-    let design = ctl.design().clone();
-    let mut x = s.plant.x0.clone();
-    let start = x.clone();
-    let spheres =
-        |x: &[f64]| spheres_at_distance(n_obs, if fixed { &start } else { x }, &target, ahead);
-    let mut states = Vec::with_capacity(steps);
-    for _ in 0..steps {
-        states.push(x.clone());
-        let obs = spheres(&x);
-        let u = ctl.step(&x, &obs, &target, BUDGET).u.clone();
-        x = design.predict(&x, &u);
-    }
-    let obstacles: Vec<_> = states.iter().map(|x| spheres(x)).collect();
-    let mut ctl = Controller::from_scenario(&s)?;
-    let mut times = Vec::with_capacity(reps);
-    // every step's wall time in the cycles after the first (for the percentiles)
-    let mut step_ms = Vec::with_capacity(steps * reps.saturating_sub(1));
-    let mut facts = 0u64;
-    // steps of the last cycle whose plan pays the avoidance penalty (touches a sphere)
-    let mut touching = 0usize;
-    // the report is written once at the end: no output inside the timed cycles,
-    // and a closed stdout (piped into `head`) ends the program quietly
-    let mut report = String::new();
     for r in 0..reps {
         ctl.reset();
         let last = r + 1 == reps;
         let t0 = Instant::now();
-        for (k, (x, obs)) in states.iter().zip(&obstacles).enumerate() {
+        for (k, (x, obs)) in states.iter().zip(obstacles).enumerate() {
             let ts = Instant::now();
-            let o = ctl.step(x, obs, &target, BUDGET);
+            let o = ctl.step(x, obs, target, BUDGET);
             let ms = ts.elapsed().as_secs_f64() * 1e3;
             if r > 0 {
-                step_ms.push(ms);
+                m.step_ms.push(ms);
             }
             if last {
-                facts += u64::from(o.qp_iters);
-                touching += usize::from(o.cost_avoid > 0.0);
-                if per_step {
+                m.facts += u64::from(o.qp_iters);
+                m.touching += usize::from(o.cost_avoid > 0.0);
+                if args.per_step {
                     writeln!(
                         report,
                         "step {k}: {} factorisations, {} SQP, {:?}, avoidance cost {:.3e}, {ms:.3} ms",
@@ -140,15 +145,27 @@ fn main() -> anyhow::Result<()> {
                 }
             }
         }
-        times.push(t0.elapsed().as_secs_f64() * 1e3 / steps as f64);
+        m.cycle_ms
+            .push(t0.elapsed().as_secs_f64() * 1e3 / steps as f64);
     }
+    Ok(m)
+}
+
+/// The summary line.
+fn summarise(
+    report: &mut String,
+    horizon: usize,
+    steps: usize,
+    m: &mut Measured,
+) -> anyhow::Result<()> {
     write!(
         report,
-        "N = {horizon}: {:.2} factorisations per step, avoidance active in {touching} of {steps} steps",
-        facts as f64 / steps as f64
+        "N = {horizon}: {:.2} factorisations per step, avoidance active in {} of {steps} steps",
+        m.facts as f64 / steps as f64,
+        m.touching
     )?;
-    if times.len() >= 3 {
-        let mut t = times[1..].to_vec();
+    if m.cycle_ms.len() >= 3 {
+        let mut t = m.cycle_ms[1..].to_vec();
         t.sort_by(f64::total_cmp);
         write!(
             report,
@@ -158,7 +175,8 @@ fn main() -> anyhow::Result<()> {
             t.len()
         )?;
     }
-    if !step_ms.is_empty() {
+    if !m.step_ms.is_empty() {
+        let step_ms = &mut m.step_ms;
         step_ms.sort_by(f64::total_cmp);
         let q = |p: f64| step_ms[((step_ms.len() - 1) as f64 * p).round() as usize];
         write!(
@@ -170,6 +188,44 @@ fn main() -> anyhow::Result<()> {
         )?;
     }
     writeln!(report)?;
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    // `RUST_LOG=controller=trace` prints the solver's iterations (to stderr)
+    if let Ok(f) = tracing_subscriber::EnvFilter::try_from_default_env() {
+        tracing_subscriber::fmt()
+            .with_env_filter(f)
+            .with_target(false)
+            .with_writer(std::io::stderr)
+            .init();
+    }
+    let mut s = testing::try_load("uav_cluttered.toml").with_context(|| {
+        testing::scenario_path("uav_cluttered.toml")
+            .display()
+            .to_string()
+    })?;
+    s.controller.horizon = args.horizon;
+    s.controller.solver.max_sqp_iters = args.sqp_iters as u32;
+    s.validate().context("scenario with the horizon changed")?;
+    let target = s.controller.target.clone();
+    let spheres = match args.spheres {
+        Placement::Moving => Spheres::Moving {
+            n: args.obstacles,
+            ahead: args.ahead,
+        },
+        Placement::Static => Spheres::fixed(args.obstacles, &s.plant.x0, &target, args.ahead),
+    };
+    // the recorded states, on the linear prediction model (as the bench)
+    let states = record_states(&s, args.steps, BUDGET, &|x, t| spheres.at(x, t))?;
+    let obstacles: Vec<_> = states.iter().map(|x| spheres.at(x, &target)).collect();
+    let mut ctl = Controller::from_scenario(&s)?;
+    // the report is written once at the end: no output inside the timed cycles,
+    // and a closed stdout (piped into `head`) ends the program quietly
+    let mut report = String::new();
+    let mut m = run_cycles(&mut ctl, &states, &obstacles, &target, &args, &mut report)?;
+    summarise(&mut report, args.horizon, args.steps, &mut m)?;
     let _ = std::io::stdout().write_all(report.as_bytes());
     Ok(())
 }

@@ -22,8 +22,10 @@
 //! targets, obstacles and first inputs of the steps, which are absolute.
 //! Infinite bounds are written as `null`.
 
+use std::path::PathBuf;
 use std::time::Duration;
 
+use clap::Parser;
 use common::map::Map;
 use common::msg::Obstacle;
 use common::scenario::{ModelKind, Scenario};
@@ -34,6 +36,20 @@ use controller::problem::StaticRegion;
 use controller::{Controller, Status};
 use nalgebra::DMatrix;
 use serde_json::{Value, json};
+
+/// Runs a closed loop of the controller (on its own prediction model) and
+/// exports the problem data once and, per step, the state, target, obstacles,
+/// wall time, iteration counts, V_N and plan, for `scripts/ipopt_compare.py`.
+#[derive(Parser, Debug)]
+struct Args {
+    /// The scenario.
+    scenario: PathBuf,
+    /// The JSON file written.
+    out: PathBuf,
+    /// Steps.
+    #[arg(default_value_t = 300)]
+    steps: usize,
+}
 
 /// Start height of the UAV, m (under the overhang of `maps/cluttered.json`).
 const UAV_START_Z: f64 = 2.5;
@@ -121,15 +137,9 @@ fn sense(map: Option<&(Map, f64, f64)>, p: [f64; 3]) -> Vec<Obstacle> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().collect();
-    if args.len() < 3 {
-        anyhow::bail!("usage: export_steps SCENARIO.toml OUT.json [steps]");
-    }
-    let steps: usize = match args.get(3) {
-        Some(v) => v.parse()?,
-        None => 300,
-    };
-    let s = Scenario::load(&args[1])?;
+    let args = Args::parse();
+    let steps = args.steps;
+    let s = Scenario::load(&args.scenario)?;
     let mut c = Controller::from_scenario(&s)?;
     let map = match &s.sensor {
         Some(sc) => Some((Map::load(&s.resolve(&sc.map))?, sc.range, sc.sphere_radius)),
@@ -189,11 +199,11 @@ fn main() -> anyhow::Result<()> {
         x = (0..nx).map(|i| x_eq[i] + plan.x[nx + i]).collect();
     }
     let doc = json!({
-        "scenario": args[1],
+        "scenario": args.scenario.display().to_string(),
         "problem": problem_json(&c, &s),
         "steps": out_steps,
     });
-    std::fs::write(&args[2], serde_json::to_string(&doc)?)?;
+    std::fs::write(&args.out, serde_json::to_string(&doc)?)?;
     let mut t: Vec<f64> = doc["steps"]
         .as_array()
         .into_iter()
@@ -203,7 +213,7 @@ fn main() -> anyhow::Result<()> {
     t.sort_by(f64::total_cmp);
     eprintln!(
         "exported {steps} steps ({with_obstacles} with obstacles) to {}; median step {:.0} µs",
-        args[2],
+        args.out.display(),
         t.get(t.len() / 2).copied().unwrap_or(f64::NAN)
     );
     Ok(())

@@ -1,4 +1,4 @@
-//! Issue 10, "show that it matters": feasible initial states of the ball-on-plate
+//! Feasible initial states of the ball-on-plate
 //! MPC (N = 8) with the terminal invariant set Ω_tᵃ against the terminal
 //! equality, and a closed loop from a state where only the set is feasible.
 //!
@@ -19,13 +19,13 @@
 //!
 //! `cargo run --release -p controller --example feasible_regions [-- --grid 41 --speed 0.4 --out docs/feasible_regions.png]`
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
+use clap::Parser;
 use common::scenario::{Scenario, Terminal};
-use controller::Controller;
 use controller::design::Design;
 use controller::invariant::hard_infeasibility;
-use plant_sim::model::Model;
+use controller::testing::{self, ClosedLoop};
 use plotters::prelude::*;
 
 const FONTS: [&str; 3] = [
@@ -34,10 +34,37 @@ const FONTS: [&str; 3] = [
     "/usr/share/fonts/TTF/DejaVuSans.ttf",
 ];
 
-fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1).cloned())
+/// Feasible initial states of the ball-on-plate MPC with the terminal
+/// invariant set against the terminal equality (hard-constrained P_N, two
+/// grids), written as a picture, and both controllers in closed loop on the
+/// nonlinear plant from x0 = (0, −1.2, 0, 0, 0, V, 0, 0).
+#[derive(Parser, Debug)]
+struct Args {
+    /// Points per axis of each grid.
+    #[arg(long, default_value_t = 41, value_parser = at_least_two)]
+    grid: usize,
+    /// The ball's rolling speed V along the plate's long axis in grid (a), m/s.
+    #[arg(long, default_value_t = 0.4, allow_negative_numbers = true, value_parser = finite)]
+    speed: f64,
+    /// The picture written.
+    #[arg(long, default_value = "docs/feasible_regions.png")]
+    out: String,
+}
+
+/// An integer of at least 2 (a grid spans its interval).
+fn at_least_two(v: &str) -> Result<usize, String> {
+    match v.parse::<usize>() {
+        Ok(n) if n >= 2 => Ok(n),
+        _ => Err("expected an integer of at least 2".into()),
+    }
+}
+
+/// A finite number.
+fn finite(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(a) if a.is_finite() => Ok(a),
+        _ => Err("expected a finite number".into()),
+    }
 }
 
 struct Grid {
@@ -76,25 +103,6 @@ fn grid(
     Ok(g)
 }
 
-fn rk4(m: &dyn Model, x: &mut [f64], u: &[f64], h: f64) {
-    let n = x.len();
-    let (mut k1, mut k2, mut k3, mut k4, mut t) = (
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n],
-    );
-    m.f(x, u, &mut k1);
-    (0..n).for_each(|i| t[i] = x[i] + 0.5 * h * k1[i]);
-    m.f(&t, u, &mut k2);
-    (0..n).for_each(|i| t[i] = x[i] + 0.5 * h * k2[i]);
-    m.f(&t, u, &mut k3);
-    (0..n).for_each(|i| t[i] = x[i] + h * k3[i]);
-    m.f(&t, u, &mut k4);
-    (0..n).for_each(|i| x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
-}
-
 struct Closed {
     path: Vec<(f64, f64)>,
     slack_steps: usize,
@@ -105,12 +113,10 @@ struct Closed {
 }
 
 fn closed_loop(s: &Scenario, x0: &[f64], seconds: f64) -> anyhow::Result<Closed> {
-    let plant = plant_sim::model::build_model(&s.plant, false)?;
-    let mut ctl = Controller::from_scenario(s)?;
+    let mut cl = ClosedLoop::on_plant(s)?;
+    cl.x = x0.to_vec();
     let ts = s.controller.ts;
-    let sub = s.plant.substeps as usize;
-    let target = s.controller.target.clone();
-    let mut x = x0.to_vec();
+    let target = cl.target.clone();
     let mut c = Closed {
         path: vec![],
         slack_steps: 0,
@@ -120,16 +126,17 @@ fn closed_loop(s: &Scenario, x0: &[f64], seconds: f64) -> anyhow::Result<Closed>
         statuses: Default::default(),
     };
     for _ in 0..(seconds / ts).round() as usize {
-        c.path.push((x[0], x[1]));
-        let out = ctl.step(&x, &[], &target, Duration::from_secs(10)).clone();
+        c.path.push((cl.x[0], cl.x[1]));
+        let out = cl.control(&[]).clone();
         *c.statuses.entry(format!("{:?}", out.status)).or_default() += 1;
         c.slack_steps += usize::from(out.slack_active);
         c.max_u = out.u.iter().fold(c.max_u, |m, v| m.max(v.abs()));
-        for _ in 0..sub {
-            rk4(plant.as_ref(), &mut x, &out.u, ts / sub as f64);
-            c.max_abs_p = c.max_abs_p.max(x[0].abs()).max(x[1].abs());
-        }
+        let max_abs_p = &mut c.max_abs_p;
+        cl.advance_observed(&out.u, |x| {
+            *max_abs_p = max_abs_p.max(x[0].abs()).max(x[1].abs());
+        });
     }
+    let x = &cl.x;
     c.path.push((x[0], x[1]));
     c.final_err = ((x[0] - target[0]).powi(2) + (x[1] - target[1]).powi(2)).sqrt();
     Ok(c)
@@ -229,15 +236,13 @@ fn panel(
 }
 
 fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
     tracing_subscriber::fmt()
         .with_target(false)
         .with_writer(std::io::stderr)
         .init();
-    let args: Vec<String> = std::env::args().collect();
-    let n: usize = arg(&args, "--grid").map_or(Ok(41), |v| v.parse())?;
-    let v: f64 = arg(&args, "--speed").map_or(Ok(0.4), |v| v.parse())?;
-    let out = arg(&args, "--out").unwrap_or_else(|| "docs/feasible_regions.png".into());
-    let si = Scenario::load("scenarios/ball_plate_t1_invariant.toml")?;
+    let (n, v, out) = (args.grid, args.speed, args.out);
+    let si = testing::try_load("ball_plate_t1_invariant.toml")?;
     let mut se = si.clone();
     se.controller.terminal = Terminal::Equality;
     let t = Instant::now();

@@ -3,16 +3,30 @@
 //!
 //! `cargo run --release -p controller --example invariant_set -- scenarios/ball_plate_t1_invariant.toml [--no-cache]`
 
+use std::path::PathBuf;
+
+use clap::Parser;
 use common::scenario::{Scenario, Terminal};
 
+/// Computes (or loads from the scenario's cache) the terminal invariant set for
+/// tracking of a scenario and prints its size and the time taken.
+#[derive(Parser, Debug)]
+struct Args {
+    /// The scenario (default: `scenarios/ball_plate_t1_invariant.toml`).
+    scenario: Option<PathBuf>,
+    /// Compute the set without reading or writing the cache.
+    #[arg(long)]
+    no_cache: bool,
+}
+
 fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
     tracing_subscriber::fmt().with_target(false).init();
-    let args: Vec<String> = std::env::args().collect();
     let path = args
-        .get(1)
-        .cloned()
-        .unwrap_or_else(|| "scenarios/ball_plate_t1_invariant.toml".into());
-    let no_cache = args.iter().any(|a| a == "--no-cache");
+        .scenario
+        .clone()
+        .unwrap_or_else(|| controller::testing::scenario_path("ball_plate_t1_invariant.toml"));
+    let no_cache = args.no_cache;
     let mut s = Scenario::load(&path)?;
     // Design with the equality (cheap) to get A, B, K, M_θ; then the set.
     s.controller.terminal = Terminal::Equality;

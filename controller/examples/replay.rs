@@ -1,40 +1,86 @@
 //! Replays a recorded closed-loop run through [`Controller::step`], without IPC,
-//! and prints the whole-run percentiles of the step time (issue 11: the bench's
-//! 20-step window lies in the take-off transient; a whole flight is the headline):
+//! and prints the whole-run percentiles of the step time: see `--help`.
 //!
 //! ```text
 //! scripts/supervise.sh --out runs/uav          # any recorded run
 //! cargo run --release -p controller --example replay -- runs/uav [clarabel|structured]
 //! ```
-//!
-//! Reads the run's `summary.json` (the scenario path), `trajectory.csv` (the
-//! measured state of every sample) and `obstacles.csv` (the sphere set the
-//! controller received with it), and steps one controller through the same
-//! sequence, so its warm starts see what the controller process saw. The
-//! plans differ from the recorded ones only by floating-point noise
-//! (same code, same inputs). Prints one line: percentiles of the wall time per
-//! step, SQP iterations and factorisations (`QpOutcome::iterations`: interior-point
-//! iterations, plus the structured backend's active-set factorisations), how many
-//! steps used 1, 2 or 3 QPs,
-//! then the backend's counters ([`controller::qp::SolverCounters`]), the
-//! factorisations' percentiles and how many steps ended with each status (with a
-//! budget, `REPLAY_BUDGET_S`, the steps cut by the deadline).
-//! `TRACE_AT=SEQ` prints the solver's trace (every interior-point iteration) for
-//! the step with that sequence number; `REPLAY_FROM=K` skips the first K samples
-//! (the controller then starts cold there); `REPLAY_STEPS=K` stops after K steps;
-//! `REPLAY_REPEAT=R` runs the sequence R times (for profilers); `REPLAY_WORST=K`
-//! lists the K slowest steps; `REPLAY_BUDGET_S=B` sets the per-step budget (1 s;
-//! raise it under valgrind, where a step can take that long and a deadline would
-//! make the iteration counts depend on the timing).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use clap::{Parser, ValueEnum};
 use common::msg::Obstacle;
 use common::scenario::{QpBackend, Scenario};
-use controller::Controller;
+use controller::{Controller, Status};
+
+/// Replays a recorded run (`summary.json` for the scenario path,
+/// `trajectory.csv` for the measured state of every sample, `obstacles.csv` for
+/// the sphere set the controller received with it) through one controller, so
+/// its warm starts see what the controller process saw; the plans differ from
+/// the recorded ones only by floating-point noise.
+///
+/// Prints one line: percentiles of the wall time per step, SQP iterations and
+/// factorisations (interior-point iterations, plus the structured backend's
+/// active-set factorisations), how many steps used 1, 2 or 3 QPs; then the
+/// backend's counters, the factorisations' percentiles and how many steps ended
+/// with each status (with a short `--budget-s`, the steps cut by the deadline).
+#[derive(Parser, Debug)]
+#[command(verbatim_doc_comment)]
+struct Args {
+    /// The recorded run's directory.
+    run_dir: PathBuf,
+    /// The QP backend (default: the scenario's).
+    #[arg(value_enum)]
+    backend: Option<Backend>,
+    /// Skip the first K samples (the controller then starts cold there).
+    #[arg(long, value_name = "K")]
+    from: Option<usize>,
+    /// Stop after K steps.
+    #[arg(long, value_name = "K")]
+    steps: Option<usize>,
+    /// Run the sequence R times (for profilers).
+    #[arg(long, value_name = "R", default_value_t = 1, value_parser = at_least_one)]
+    repeat: usize,
+    /// List the K slowest steps.
+    #[arg(long, value_name = "K")]
+    worst: Option<usize>,
+    /// Per-step budget, s. Raise it under valgrind, where a step can take that
+    /// long and a deadline would make the iteration counts depend on the timing.
+    #[arg(long, value_name = "B", default_value_t = 1.0, value_parser = positive_seconds)]
+    budget_s: f64,
+    /// Print the solver's trace (every interior-point iteration) for the step
+    /// with this sequence number.
+    #[arg(long, value_name = "SEQ")]
+    trace_at: Option<u64>,
+}
+
+/// The QP backends.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Backend {
+    /// The reference backend.
+    Clarabel,
+    /// The structured (Riccati) backend.
+    Structured,
+}
+
+/// An integer of at least 1.
+fn at_least_one(v: &str) -> Result<usize, String> {
+    match v.parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err("expected an integer of at least 1".into()),
+    }
+}
+
+/// A finite duration above 0 s.
+fn positive_seconds(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(b) if b.is_finite() && b > 0.0 => Ok(b),
+        _ => Err("expected a duration in seconds (> 0)".into()),
+    }
+}
 
 /// `println!` that ends the program quietly (like a Unix filter) once stdout is
 /// closed, e.g. when piped into `head`, instead of panicking.
@@ -48,7 +94,7 @@ macro_rules! outln {
 }
 
 /// The measured state of every sample, by sequence number.
-fn states(path: &Path) -> anyhow::Result<Vec<(u64, Vec<f64>)>> {
+fn states(path: &Path) -> anyhow::Result<States> {
     let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
     let mut lines = text.lines();
     let head: Vec<&str> = lines
@@ -105,11 +151,17 @@ fn obstacles(path: &Path) -> anyhow::Result<HashMap<u64, Vec<Obstacle>>> {
     Ok(out)
 }
 
-fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().collect();
-    let Some(dir) = args.get(1).map(PathBuf::from) else {
-        bail!("usage: replay RUN_DIR [structured|clarabel]");
-    };
+/// One replayed step: wall time (ms), sequence number, QPs, factorisations,
+/// status.
+type Step = (f64, u64, u32, u32, Status);
+
+/// Recorded states by sequence number.
+type States = Vec<(u64, Vec<f64>)>;
+
+/// The scenario of the recorded run with the backend of `args`, and the
+/// recorded states in the window of `args`.
+fn recorded(args: &Args) -> anyhow::Result<(Scenario, States)> {
+    let dir = &args.run_dir;
     let summary: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join("summary.json")).context("summary.json")?,
     )?;
@@ -117,74 +169,64 @@ fn main() -> anyhow::Result<()> {
         .as_str()
         .context("summary.json: no scenario")?;
     let mut s = Scenario::load(sc_path)?;
-    match args.get(2).map(String::as_str) {
-        Some("clarabel") => s.controller.solver.qp_backend = QpBackend::Clarabel,
-        Some("structured") => s.controller.solver.qp_backend = QpBackend::Structured,
-        Some(other) => bail!("unknown backend {other}"),
+    match args.backend {
+        Some(Backend::Clarabel) => s.controller.solver.qp_backend = QpBackend::Clarabel,
+        Some(Backend::Structured) => s.controller.solver.qp_backend = QpBackend::Structured,
         None => {}
     }
     let mut xs = states(&dir.join("trajectory.csv"))?;
-    if let Some(k) = std::env::var("REPLAY_FROM")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-    {
+    if let Some(k) = args.from {
         xs.drain(..k.min(xs.len()));
     }
-    if let Some(k) = std::env::var("REPLAY_STEPS")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-    {
+    if let Some(k) = args.steps {
         xs.truncate(k);
     }
-    let obs = obstacles(&dir.join("obstacles.csv"))?;
-    let mut ctl = Controller::from_scenario(&s)?;
-    let target = s.controller.target.clone();
+    Ok((s, xs))
+}
+
+/// Steps `ctl` through the recorded states `--repeat` times.
+fn replay(
+    ctl: &mut Controller,
+    xs: &[(u64, Vec<f64>)],
+    obs: &HashMap<u64, Vec<Obstacle>>,
+    target: &[f64],
+    args: &Args,
+) -> Vec<Step> {
     let none = Vec::new();
-    let mut t = Vec::with_capacity(xs.len());
-    let (mut sqp, mut ipm) = (0u64, 0u64);
-    let mut steps = Vec::with_capacity(xs.len());
-    let mut by_qps = [0usize; 4];
-    let repeat = std::env::var("REPLAY_REPEAT")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-        .unwrap_or(1);
-    // per-step budget, s (under valgrind a step can take a second: raise it there so
-    // that no deadline cuts the solves and the counts do not depend on the timing)
-    let budget = std::env::var("REPLAY_BUDGET_S")
-        .ok()
-        .and_then(|v| v.parse::<f64>().ok())
-        .filter(|v| v.is_finite() && *v > 0.0)
-        .unwrap_or(1.0);
-    for (seq, x) in std::iter::repeat_n(&xs, repeat).flatten() {
+    let budget = Duration::from_secs_f64(args.budget_s);
+    let mut steps = Vec::with_capacity(xs.len() * args.repeat);
+    for (seq, x) in std::iter::repeat_n(xs, args.repeat).flatten() {
         let o = obs.get(seq).unwrap_or(&none);
-        if std::env::var("TRACE_AT")
-            .ok()
-            .and_then(|v| v.parse::<u64>().ok())
-            == Some(*seq)
-        {
+        if args.trace_at == Some(*seq) {
             let _ = tracing_subscriber::fmt()
                 .with_env_filter("controller=trace")
                 .try_init();
         }
         let t0 = Instant::now();
-        let out = ctl.step(x, o, &target, Duration::from_secs_f64(budget));
+        let out = ctl.step(x, o, target, budget);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
-        t.push(ms);
         steps.push((ms, *seq, out.sqp_iters, out.qp_iters, out.status));
-        sqp += u64::from(out.sqp_iters);
-        ipm += u64::from(out.qp_iters);
-        by_qps[(out.sqp_iters as usize).min(3)] += 1;
     }
-    if t.is_empty() {
-        bail!("no samples in {}", dir.display());
+    steps
+}
+
+/// The report of the replayed `steps` (not empty).
+fn report(ctl: &Controller, s: &Scenario, steps: &mut [Step], args: &Args) -> anyhow::Result<()> {
+    let n = steps.len();
+    let mut t: Vec<f64> = steps.iter().map(|s| s.0).collect();
+    let (mut sqp, mut ipm) = (0u64, 0u64);
+    let mut by_qps = [0usize; 4];
+    for st in steps.iter() {
+        sqp += u64::from(st.2);
+        ipm += u64::from(st.3);
+        by_qps[(st.2 as usize).min(3)] += 1;
     }
-    let n = t.len();
     let total: f64 = t.iter().sum();
     t.sort_by(f64::total_cmp);
     let q = |p: f64| t[((n as f64 - 1.0) * p).round() as usize];
     outln!(
         "[replay] {} ({:?} backend), {n} steps: median {:.3} ms  p90 {:.3}  p99 {:.3}  max {:.3} | QPs/step {:.2} (1/2/3 QPs: {}/{}/{})  factorisations/step {:.2} | {:.1} µs per factorisation (whole steps)",
-        dir.display(),
+        args.run_dir.display(),
         s.controller.solver.qp_backend,
         q(0.5),
         q(0.9),
@@ -219,19 +261,29 @@ fn main() -> anyhow::Result<()> {
         it[n - 1]
     );
     let mut by_status = std::collections::BTreeMap::<String, usize>::new();
-    for st in &steps {
+    for st in steps.iter() {
         *by_status.entry(format!("{:?}", st.4)).or_default() += 1;
     }
     let list: Vec<String> = by_status.iter().map(|(k, v)| format!("{k} {v}")).collect();
     outln!("[replay] step statuses: {}", list.join(", "));
-    if let Some(k) = std::env::var("REPLAY_WORST")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-    {
+    if let Some(k) = args.worst {
         steps.sort_by(|a, b| b.0.total_cmp(&a.0));
         for (ms, seq, sqp, ipm, status) in steps.iter().take(k) {
             outln!("  seq {seq}: {ms:.3} ms, {sqp} QPs, {ipm} factorisations, {status:?}");
         }
     }
     Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let (s, xs) = recorded(&args)?;
+    let obs = obstacles(&args.run_dir.join("obstacles.csv"))?;
+    let mut ctl = Controller::from_scenario(&s)?;
+    let target = s.controller.target.clone();
+    let mut steps = replay(&mut ctl, &xs, &obs, &target, &args);
+    if steps.is_empty() {
+        bail!("no samples in {}", args.run_dir.display());
+    }
+    report(&ctl, &s, &mut steps, &args)
 }

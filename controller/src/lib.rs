@@ -156,6 +156,8 @@ pub mod problem;
 pub mod qp;
 pub mod qp_structured;
 pub mod runtime;
+#[cfg(feature = "testing")]
+pub mod testing;
 
 pub use control::{Controller, DesignReport, Status, StepOutcome, check_scenario};
 pub use design::DesignError;

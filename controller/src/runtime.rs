@@ -512,11 +512,9 @@ impl<W: std::io::Write> Recorder<W> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::Path;
 
     fn scenario(name: &str, edit: impl Fn(String) -> String) -> Scenario {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
-        let path = dir.join(name);
+        let path = crate::testing::scenario_path(name);
         let text = edit(std::fs::read_to_string(&path).unwrap());
         let mut s = Scenario::parse(&text, &path).unwrap();
         s.validate().unwrap();

@@ -5,7 +5,6 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::time::{Duration, Instant};
 
-use common::scenario::Scenario;
 use controller::Controller;
 use controller::qp::QpSolver;
 use controller::qp_structured::{StructuredOptions, StructuredQp};
@@ -40,10 +39,7 @@ fn allocs() -> u64 {
 #[test]
 fn update_and_solve_do_not_allocate() {
     for name in ["uav_cluttered.toml", "ball_plate_t1.toml"] {
-        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../scenarios")
-            .join(name);
-        let s = Scenario::load(p).expect("scenario");
+        let s = controller::testing::load(name);
         let mut ctl = Controller::from_scenario(&s).expect("design");
         let x = s.plant.x0.clone();
         ctl.step(&x, &[], &s.controller.target, Duration::from_secs(5));

@@ -1,5 +1,5 @@
 //! The plant contract (docs/plant-contract.md) exercised by a plant written in
-//! Python (`examples/python_plant/`), issue 9.
+//! Python (`examples/python_plant/`).
 //!
 //! * [`python_plant_tracks_target_around_obstacle`] runs the example scenario through
 //!   `scripts/supervise.sh` (controller + Python plant) and checks the run's records
@@ -136,42 +136,13 @@ fn drag_of(scenario: &common::Scenario) -> f64 {
         .map_or(0.0, |v| v.parse().expect("--drag value"))
 }
 
-/// Issue 9, test A: the Python plant under the supervisor tracks the target around the obstacle.
-#[test]
-fn python_plant_tracks_target_around_obstacle() {
-    require_python_iceoryx2();
-    ensure_binaries();
-    let scenario_path = repo().join("examples/python_plant/scenario.toml");
-    let sc = common::Scenario::load(&scenario_path).expect("example scenario is valid");
-    let out = temp_out("python_plant");
-    let prefix = unique("python_plant");
-    let mut child = Guarded(
-        Command::new(repo().join("scripts/supervise.sh"))
-            .arg(&scenario_path)
-            .args(["--out"])
-            .arg(&out)
-            .args(["--prefix", &prefix, "--no-build", "--quiet"])
-            .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
-            .stdin(Stdio::null())
-            .spawn()
-            .expect("start scripts/supervise.sh"),
-    );
-    let status = wait_limited(&mut child, Duration::from_secs(240), "supervise.sh");
-    let log = |name: &str| std::fs::read_to_string(out.join(name)).unwrap_or_default();
-    assert!(
-        status.success(),
-        "supervise.sh exited with {status}\nplant.log:\n{}\ncontroller.log:\n{}\nreport.txt:\n{}",
-        log("plant.log"),
-        log("controller.log"),
-        log("report.txt")
-    );
-
+/// The supervisor's summary and the Python plant's summary of a run of `n`
+/// steps of `sc`: a clean run that arrives within 10 s.
+fn check_summaries(out: &Path, sc: &common::Scenario, n: u64) {
     // --- summary.json (tmpc-report) ---
     let s = read_json(&out.join("summary.json"));
     eprintln!("summary: {s}");
     assert_eq!(s["ok"], true, "reasons: {}", s["reasons"]);
-    let ts = sc.controller.ts;
-    let n = (sc.run.duration_s / ts).round() as u64;
     assert_eq!(
         s["steps"],
         n + 1,
@@ -198,18 +169,11 @@ fn python_plant_tracks_target_around_obstacle() {
     assert_eq!(ps["misses"], 0);
     assert_eq!(ps["rejections"], 0);
     assert_eq!(ps["inputs_applied"], n);
+}
 
-    // --- trajectory.csv: independent checks ---
-    let rows = read_rows(&out.join("trajectory.csv"));
-    let substeps = sc.plant.substeps as usize;
-    assert_eq!(
-        rows.len(),
-        (n as usize) * substeps + 1,
-        "samples + interior substeps"
-    );
-    let samples: Vec<&Row> = rows.iter().filter(|r| r.sample).collect();
-    assert_eq!(samples.len() as u64, n + 1);
-
+/// The recorded path keeps clear of the obstacle that was really in the way,
+/// and ends (sample `n`, no input) close to the target.
+fn check_path(rows: &[Row], samples: &[&Row], n: u64) {
     // Clearance to the true obstacle over every sample AND substep (the report does not judge
     // static keep-out regions, so this is computed here). The controller keeps a 0.1 m margin
     // with a soft (penalty) constraint, so the clearance may dip slightly below 0.1 m but must
@@ -233,16 +197,18 @@ fn python_plant_tracks_target_around_obstacle() {
     );
 
     // Final tracking error. The model mismatch (drag) vanishes at rest, so there is no
-    // steady-state offset; 5 s after arrival the error decays geometrically (measured ≈ 7e-4 m).
+    // steady-state offset; 5 s after arrival the error decays geometrically.
     // 0.01 m is 5× tighter than the arrival band and catches a stalled or offset loop.
     let last = samples.last().unwrap();
     let err = (last.x[0] - TARGET[0]).hypot(last.x[1] - TARGET[1]);
     eprintln!("final error {err:.3e} m");
     assert!(err < 0.01, "final error {err} m");
     assert!(last.u.is_none() && last.input_seq.is_none() && last.seq == n);
+}
 
-    // Lockstep: every sample k applied the controller's Input k, exactly as it was sent
-    // (controller.csv prints u with 9 decimals).
+/// Lockstep: every sample k applied the controller's Input k, exactly as it was sent
+/// (controller.csv prints u with 9 decimals).
+fn check_inputs_as_sent(out: &Path, sc: &common::Scenario, samples: &[&Row], n: u64) {
     let ctrl = std::fs::read_to_string(out.join("controller.csv")).expect("controller.csv");
     let mut ctrl_lines = ctrl.lines();
     let h: Vec<&str> = ctrl_lines.next().unwrap().split(',').collect();
@@ -277,10 +243,14 @@ fn python_plant_tracks_target_around_obstacle() {
         }
         assert_eq!(r.flags & !1, 0, "seq {}: flags {}", r.seq, r.flags);
     }
+}
 
-    // The recorded states are the RK4 solution of the cart model (drag from plant.command)
-    // for the recorded inputs: re-integrate every substep from the recorded sample.
-    let c = drag_of(&sc);
+/// The recorded states are the RK4 solution of the cart model (drag from plant.command)
+/// for the recorded inputs: re-integrate every substep from the recorded sample.
+fn check_rk4_replay(rows: &[Row], sc: &common::Scenario, n: u64) {
+    let ts = sc.controller.ts;
+    let substeps = sc.plant.substeps as usize;
+    let c = drag_of(sc);
     let hstep = ts / substeps as f64;
     let mut worst: f64 = 0.0;
     for k in 0..n as usize {
@@ -302,11 +272,58 @@ fn python_plant_tracks_target_around_obstacle() {
     }
     eprintln!("max relative deviation from test-local RK4: {worst:.2e}");
     assert!(worst < 1e-12, "recorded states deviate from RK4 by {worst}");
+}
+
+/// The Python plant under the supervisor tracks the target around the obstacle.
+#[test]
+fn python_plant_tracks_target_around_obstacle() {
+    require_python_iceoryx2();
+    ensure_binaries();
+    let scenario_path = repo().join("examples/python_plant/scenario.toml");
+    let sc = common::Scenario::load(&scenario_path).expect("example scenario is valid");
+    let out = temp_out("python_plant");
+    let prefix = unique("python_plant");
+    let mut child = Guarded(
+        Command::new(repo().join("scripts/supervise.sh"))
+            .arg(&scenario_path)
+            .args(["--out"])
+            .arg(&out)
+            .args(["--prefix", &prefix, "--no-build", "--quiet"])
+            .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
+            .stdin(Stdio::null())
+            .spawn()
+            .expect("start scripts/supervise.sh"),
+    );
+    let status = wait_limited(&mut child, Duration::from_secs(240), "supervise.sh");
+    let log = |name: &str| std::fs::read_to_string(out.join(name)).unwrap_or_default();
+    assert!(
+        status.success(),
+        "supervise.sh exited with {status}\nplant.log:\n{}\ncontroller.log:\n{}\nreport.txt:\n{}",
+        log("plant.log"),
+        log("controller.log"),
+        log("report.txt")
+    );
+    let n = (sc.run.duration_s / sc.controller.ts).round() as u64;
+    check_summaries(&out, &sc, n);
+
+    // --- trajectory.csv: independent checks ---
+    let rows = read_rows(&out.join("trajectory.csv"));
+    let substeps = sc.plant.substeps as usize;
+    assert_eq!(
+        rows.len(),
+        (n as usize) * substeps + 1,
+        "samples + interior substeps"
+    );
+    let samples: Vec<&Row> = rows.iter().filter(|r| r.sample).collect();
+    assert_eq!(samples.len() as u64, n + 1);
+    check_path(&rows, &samples, n);
+    check_inputs_as_sent(&out, &sc, &samples, n);
+    check_rk4_replay(&rows, &sc, n);
 
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// Issue 9, test B: a Python payload with a wrong layout or type name is refused with
+/// A Python payload with a wrong layout or type name is refused with
 /// `IncompatibleTypes` by a service the Rust side created, while the correct `wire.State`
 /// opens it and reads back exactly what Rust published.
 #[test]

@@ -123,9 +123,9 @@ pub fn read_json(path: &Path) -> serde_json::Value {
 
 /// Writes a copy of a reference scenario with `edits` applied, its map path made absolute.
 pub fn scenario_copy(name: &str, out: &Path, edits: &[(&str, &str)]) -> PathBuf {
-    let src = repo().join("scenarios").join(format!("{name}.toml"));
+    let src = controller::testing::scenario_path(&format!("{name}.toml"));
     let mut text = std::fs::read_to_string(&src).expect("read scenario");
-    let maps = repo().join("scenarios/maps");
+    let maps = controller::testing::scenario_path("maps");
     text = text.replace("map = \"maps/", &format!("map = \"{}/", maps.display()));
     for (a, b) in edits {
         assert!(text.contains(a), "edit `{a}` does not apply to {name}");

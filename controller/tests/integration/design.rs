@@ -1,10 +1,9 @@
 //! Offline design: discretisation, DARE against an independent scipy fixture,
 //! Jacobians against finite differences, and the design checks with clear errors.
 
-mod util;
-
 use common::scenario::{Discretization, Scenario};
 use controller::design::{Design, discretize};
+use controller::testing;
 use controller::{DesignError, check_scenario};
 use nalgebra::DMatrix;
 
@@ -25,7 +24,7 @@ fn rel(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
 
 #[test]
 fn zoh_and_dare_match_scipy_fixture() {
-    let s = util::load("ball_plate_t1.toml");
+    let s = testing::load("ball_plate_t1.toml");
     let d = Design::from_scenario(&s).unwrap();
     let f = fixture();
     assert!(
@@ -66,10 +65,9 @@ fn euler_is_first_order_and_differs_from_zoh() {
 #[test]
 fn analytic_jacobians_match_finite_differences() {
     for name in ["ball_plate_t1.toml", "uav_cluttered.toml"] {
-        let s = util::load(name);
-        let Ok(m) = plant_sim::model::build_model(&s.plant, true) else {
-            continue;
-        };
+        let s = testing::load(name);
+        let m = testing::build_model(&s.plant, true)
+            .unwrap_or_else(|e| panic!("{name}: the prediction model builds: {e}"));
         let (nx, nu) = (m.nx(), m.nu());
         let (xe, ue) = m.equilibrium();
         // a non-trivial point near the equilibrium
@@ -110,14 +108,11 @@ fn analytic_jacobians_match_finite_differences() {
     }
 }
 
-fn parse_unvalidated(text: &str) -> Scenario {
-    Scenario::parse(text, &util::scenario_path("inline.toml")).unwrap()
-}
-
 #[test]
 fn rank_condition_failure_is_named() {
-    let text = std::fs::read_to_string(util::scenario_path("fixtures/invalid-rank.toml")).unwrap();
-    let s = parse_unvalidated(&text);
+    let text =
+        std::fs::read_to_string(testing::scenario_path("fixtures/invalid-rank.toml")).unwrap();
+    let s = testing::parse_unvalidated(&text);
     match Controller_from(&s) {
         Err(DesignError::RankCondition { rank, needed }) => assert!(rank < needed),
         other => panic!("expected RankCondition, got {other:?}"),
@@ -154,7 +149,7 @@ target = [0.1]
 
 #[test]
 fn uncontrollable_is_named() {
-    let s = parse_unvalidated(UNCONTROLLABLE);
+    let s = testing::parse_unvalidated(UNCONTROLLABLE);
     match check_scenario(&s) {
         Err(DesignError::Uncontrollable { rank, nx }) => assert_eq!((rank, nx), (1, 2)),
         other => panic!("expected Uncontrollable, got {other:?}"),
@@ -163,7 +158,7 @@ fn uncontrollable_is_named() {
 
 #[test]
 fn short_horizon_fails_remark_1() {
-    let mut s = util::load("ball_plate_t1.toml");
+    let mut s = testing::load("ball_plate_t1.toml");
     s.controller.horizon = 3; // 2 inputs × 3 steps < 8 states
     match check_scenario(&s) {
         Err(DesignError::NotNStepControllable {
@@ -177,7 +172,7 @@ fn short_horizon_fails_remark_1() {
 
 #[test]
 fn check_reports_sizes() {
-    let s = util::load("ball_plate_t1.toml");
+    let s = testing::load("ball_plate_t1.toml");
     let r = check_scenario(&s).unwrap();
     eprintln!("{r}");
     assert_eq!(r.dims, (8, 2, 2));
@@ -185,9 +180,8 @@ fn check_reports_sizes() {
     assert_eq!(r.ntheta, 2);
     assert_eq!(r.rank6, 10);
     assert!(r.n_var > 0 && r.n_eq == 9 * 8);
-    if let Ok(r) = check_scenario(&util::load("uav_cluttered.toml")) {
-        eprintln!("UAV: {r}");
-        assert_eq!(r.dims, (12, 4, 4));
-        assert_eq!(r.ntheta, 4);
-    }
+    let r = check_scenario(&testing::load("uav_cluttered.toml")).expect("the UAV scenario designs");
+    eprintln!("UAV: {r}");
+    assert_eq!(r.dims, (12, 4, 4));
+    assert_eq!(r.ntheta, 4);
 }

@@ -1,7 +1,5 @@
 //! Sensor behaviour against independent expectations: the analytic distances of `common::map`.
 
-use std::path::Path;
-
 use common::Map;
 use common::map::{Bounds, MapObstacle, Shape};
 use common::msg::{MAX_OBSTACLES, ObstacleSet};
@@ -46,8 +44,7 @@ fn sensor(map: &Map, mode: SensorMode, range: f64) -> Sensor {
 }
 
 fn cluttered() -> Map {
-    Map::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/maps/cluttered.json"))
-        .expect("cluttered map")
+    Map::load(&crate::support::scenario_path("maps/cluttered.json")).expect("cluttered map")
 }
 
 fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {

@@ -2,14 +2,13 @@
 //! dropped penalty sign rows restored, update-equals-rebuild,
 //! fixed sparsity, Theorem 1 of the paper, the deadline and the safe stop.
 
-mod util;
-
 use std::time::Duration;
 
 use common::msg::Obstacle;
-use common::scenario::QpBackend;
-use controller::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
+use common::scenario::{QpBackend, Scenario};
+use controller::qp::{ClarabelOptions, ClarabelQp, QpData, QpSolver, QpStatus};
 use controller::qp_structured::{StructuredOptions, StructuredQp};
+use controller::testing::{self, ClosedLoop, spheres_ahead};
 use controller::{Controller, Status};
 use nalgebra::{DMatrix, DVector};
 
@@ -96,7 +95,7 @@ fn dense_solution(ctl: &Controller, x0: &[f64], yt: &[f64]) -> DVector<f64> {
 
 #[test]
 fn qp_matches_dense_condensed_formulation() {
-    let mut s = util::parse(DI2);
+    let mut s = testing::parse(DI2);
     // The comparison is of formulations, so solve tightly.
     s.controller.solver.qp_tol = 1e-9;
     let mut ctl = Controller::from_scenario(&s).unwrap();
@@ -122,19 +121,77 @@ fn qp_matches_dense_condensed_formulation() {
     assert!(!c.slack_active && c.soft < 1e-4, "{c:?}");
 }
 
-fn uav_or_skip() -> Option<common::scenario::Scenario> {
-    let s = util::load("uav_cluttered.toml");
-    plant_sim::model::build_model(&s.plant, true)
-        .ok()
-        .map(|_| s)
+/// The UAV scenario.
+fn uav() -> Scenario {
+    testing::load("uav_cluttered.toml")
+}
+
+/// The sensed sets the update test steps through: none, one sphere, ten
+/// spheres, one box.
+fn obstacle_sets() -> Vec<Vec<Obstacle>> {
+    vec![
+        vec![],
+        vec![Obstacle::sphere([-16.0, -11.5, 0.5], 2.0)],
+        (0..10)
+            .map(|i| Obstacle::sphere([-16.0 + 0.3 * i as f64, -11.0, 1.0], 2.0))
+            .collect(),
+        vec![Obstacle::oriented_box(
+            [-15.0, -12.0, 1.0],
+            [0.5, 0.5, 0.5],
+            [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        )],
+    ]
+}
+
+/// A solver of `backend` built afresh on `qp`, cold, without the structured
+/// backend's warm-start machinery.
+fn fresh_solver(
+    backend: QpBackend,
+    qp: &QpData,
+    opt: ClarabelOptions,
+    qp_max_iter: u32,
+) -> Box<dyn QpSolver> {
+    match backend {
+        QpBackend::Clarabel => Box::new(ClarabelQp::new(qp, opt).unwrap()),
+        QpBackend::Structured => Box::new(
+            StructuredQp::new(
+                qp,
+                StructuredOptions {
+                    tol: opt.tol,
+                    max_iter: qp_max_iter.max(60),
+                    warm_start: false,
+                    riccati: true,
+                    active_set: false,
+                    reuse_factorisation: false,
+                    early_flips: false,
+                    partial_refactor: false,
+                    separate_steps_above: StructuredOptions::default().separate_steps_above,
+                    leave_cap: None,
+                },
+            )
+            .unwrap(),
+        ),
+    }
+}
+
+/// The largest difference of the decisions (u, θ) of `zf` and `zp`, relative
+/// to the largest |(u, θ)| of `zf` (at least 1): slack variables with zero
+/// cost may be non-unique, so they are left out.
+fn decision_gap(qp: &QpData, zf: &[f64], zp: &[f64]) -> f64 {
+    let lay = &qp.layout;
+    let mut idx: Vec<usize> = (0..lay.horizon)
+        .flat_map(|k| lay.u(k)..lay.u(k) + lay.nu)
+        .collect();
+    idx.extend(lay.theta_off..lay.theta_off + lay.ntheta);
+    let scale = idx.iter().fold(1.0f64, |m, &i| m.max(zf[i].abs()));
+    idx.iter()
+        .fold(0.0f64, |m, &i| m.max((zf[i] - zp[i]).abs()))
+        / scale
 }
 
 #[test]
 fn update_equals_rebuild_and_pattern_is_fixed() {
-    let mut scenarios = vec![util::load("ball_plate_t1.toml")];
-    if let Some(s) = uav_or_skip() {
-        scenarios.push(s);
-    }
+    let scenarios = vec![testing::load("ball_plate_t1.toml"), uav()];
     // Each backend against a fresh instance of itself, both started cold (the UAV
     // QP is flat enough in (u, θ) that different interior-point paths end 3e-4
     // apart at equal objectives).
@@ -150,57 +207,24 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
     }
     for s in cases {
         let backend = s.controller.solver.qp_backend;
-        let mut ctl = Controller::from_scenario(&s).unwrap();
-        let a0 = ctl.problem().qp.a.clone();
-        let p0 = ctl.problem().qp.p.clone();
-        let mut x = s.plant.x0.clone();
-        let ny = ctl.ny();
-        let obstacle_sets: Vec<Vec<Obstacle>> = vec![
-            vec![],
-            vec![Obstacle::sphere([-16.0, -11.5, 0.5], 2.0)],
-            (0..10)
-                .map(|i| Obstacle::sphere([-16.0 + 0.3 * i as f64, -11.0, 1.0], 2.0))
-                .collect(),
-            vec![Obstacle::oriented_box(
-                [-15.0, -12.0, 1.0],
-                [0.5, 0.5, 0.5],
-                [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            )],
-        ];
-        let target = s.controller.target.clone();
+        // advanced with the linear prediction, good enough to change the data
+        let mut cl = ClosedLoop::on_prediction(&s).unwrap();
+        let a0 = cl.ctl.problem().qp.a.clone();
+        let p0 = cl.ctl.problem().qp.p.clone();
+        let ny = cl.ctl.ny();
         let opt = ClarabelOptions {
             tol: s.controller.solver.qp_tol,
             max_iter: 200,
         };
-        for (k, obs) in obstacle_sets.iter().enumerate() {
-            let out = ctl.step(&x, obs, &target, Duration::from_secs(10)).clone();
+        for (k, obs) in obstacle_sets().iter().enumerate() {
+            let out = cl.control(obs).clone();
             assert_ne!(out.status, Status::SafeStop);
-            let qp = &ctl.problem().qp;
+            let qp = &cl.ctl.problem().qp;
             assert_eq!(qp.a.colptr, a0.colptr, "A pattern changed");
             assert_eq!(qp.a.rowval, a0.rowval, "A pattern changed");
             assert_eq!(qp.p, p0, "P changed");
             // Rebuild a fresh solver from the current data and compare.
-            let mut fresh: Box<dyn QpSolver> = match backend {
-                QpBackend::Clarabel => Box::new(ClarabelQp::new(qp, opt).unwrap()),
-                QpBackend::Structured => Box::new(
-                    StructuredQp::new(
-                        qp,
-                        StructuredOptions {
-                            tol: opt.tol,
-                            max_iter: s.controller.solver.qp_max_iter.max(60),
-                            warm_start: false,
-                            riccati: true,
-                            active_set: false,
-                            reuse_factorisation: false,
-                            early_flips: false,
-                            partial_refactor: false,
-                            separate_steps_above: StructuredOptions::default().separate_steps_above,
-                            leave_cap: None,
-                        },
-                    )
-                    .unwrap(),
-                ),
-            };
+            let mut fresh = fresh_solver(backend, qp, opt, s.controller.solver.qp_max_iter);
             let r = fresh.solve(None);
             assert!(r.status.converged());
             let zf = fresh.solution().to_vec();
@@ -216,24 +240,13 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                     out.cost
                 );
                 assert!(v >= out.cost - tol, "{v} < {} − {tol}", out.cost);
-                let d = ctl.design();
-                x = d.predict(&x, &out.u);
+                cl.advance(&out.u);
                 continue;
             }
-            let zp = ctl.last_qp_solution().to_vec();
+            let zp = cl.ctl.last_qp_solution().to_vec();
             let op = qp.objective(&zp);
             let rel = (of - op).abs() / of.abs().max(1.0);
-            // Compare the decisions (u, θ): slack variables with zero cost may be non-unique.
-            let lay = &qp.layout;
-            let mut idx: Vec<usize> = (0..lay.horizon)
-                .flat_map(|k| lay.u(k)..lay.u(k) + lay.nu)
-                .collect();
-            idx.extend(lay.theta_off..lay.theta_off + lay.ntheta);
-            let scale = idx.iter().fold(1.0f64, |m, &i| m.max(zf[i].abs()));
-            let dz = idx
-                .iter()
-                .fold(0.0f64, |m, &i| m.max((zf[i] - zp[i]).abs()))
-                / scale;
+            let dz = decision_gap(qp, &zf, &zp);
             eprintln!(
                 "{} {backend:?} set {k}: objective rel diff {rel:.2e}, max |Δ(u,θ)|/max|(u,θ)| {dz:.2e}, violation {:.1e}/{:.1e}",
                 s.name(),
@@ -241,39 +254,29 @@ fn update_equals_rebuild_and_pattern_is_fixed() {
                 qp.violation(&zp)
             );
             assert!(rel < 1e-5 && dz < 1e-4);
-            // advance with the linear prediction, good enough to change the data
-            let d = ctl.design();
-            x = d.predict(&x, &out.u);
+            cl.advance(&out.u);
             assert_eq!(out.y_a.len(), ny);
         }
     }
 }
 
-fn closed_loop(
-    s: &common::scenario::Scenario,
-    target: &[f64],
-    steps: usize,
-) -> (Vec<f64>, Vec<f64>) {
-    let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
-    let mut ctl = Controller::from_scenario(s).unwrap();
-    let mut x = s.plant.x0.clone();
-    let sub = s.plant.substeps as usize;
-    let ts = s.controller.ts;
+/// `steps` steps on the nonlinear plant towards `target`: the final state and
+/// artificial output; V_N never above the candidate's.
+fn closed_loop(s: &Scenario, target: &[f64], steps: usize) -> (Vec<f64>, Vec<f64>) {
+    let mut cl = ClosedLoop::on_plant(s).expect("closed loop");
+    cl.target = target.to_vec();
     let mut ya = vec![];
     for _ in 0..steps {
-        let out = ctl.step(&x, &[], target, Duration::from_secs(10)).clone();
+        let out = cl.step(&[]);
         assert!(out.cost <= out.cost_candidate);
-        ya = out.y_a.clone();
-        for _ in 0..sub {
-            util::rk4(plant.as_ref(), &mut x, &out.u, ts / sub as f64);
-        }
+        ya = out.y_a;
     }
-    (x, ya)
+    (cl.x, ya)
 }
 
 #[test]
 fn theorem_1_reachable_and_unreachable_targets() {
-    let s = util::parse(DI2);
+    let s = testing::parse(DI2);
     // (i) reachable: converges to y_t.
     let (x, ya) = closed_loop(&s, &[0.5, -0.5], 150);
     eprintln!("reachable: y = [{:.6}, {:.6}], y_a = {ya:?}", x[0], x[1]);
@@ -293,10 +296,7 @@ fn theorem_1_reachable_and_unreachable_targets() {
 
 #[test]
 fn deadline_with_absurd_budget_falls_back_inside_bounds() {
-    let mut cases = vec![util::load("ball_plate_t1.toml")];
-    if let Some(s) = uav_or_skip() {
-        cases.push(s);
-    }
+    let cases = vec![testing::load("ball_plate_t1.toml"), uav()];
     for s in cases {
         let mut ctl = Controller::from_scenario(&s).unwrap();
         let (lo, hi) = s.input_bounds();
@@ -352,7 +352,7 @@ fn deadline_with_absurd_budget_falls_back_inside_bounds() {
 
 #[test]
 fn non_finite_state_gives_safe_stop_with_steady_input() {
-    let s = util::load("ball_plate_t1.toml");
+    let s = testing::load("ball_plate_t1.toml");
     let mut ctl = Controller::from_scenario(&s).unwrap();
     let target = s.controller.target.clone();
     let _ = ctl.step(&s.plant.x0, &[], &target, Duration::from_secs(1));
@@ -376,7 +376,7 @@ fn non_finite_state_gives_safe_stop_with_steady_input() {
 /// The QP with every quadratically priced penalty slack given back its sign row
 /// σ ≥ 0 (the row the formulation drops for ε = 2, because min μσ² s.t. σ ≥ ĝ
 /// already gives σ = max(0, ĝ)).
-fn with_sign_rows(qp: &controller::qp::QpData) -> controller::qp::QpData {
+fn with_sign_rows(qp: &QpData) -> QpData {
     use clarabel::algebra::CscMatrix;
     let lay = &qp.layout;
     let mut priced = vec![false; lay.nvar];
@@ -414,7 +414,7 @@ fn with_sign_rows(qp: &controller::qp::QpData) -> controller::qp::QpData {
 }
 
 /// Solves with Clarabel at 1e-10; returns (objective, solution).
-fn clarabel_solve(qp: &controller::qp::QpData) -> (f64, Vec<f64>) {
+fn clarabel_solve(qp: &QpData) -> (f64, Vec<f64>) {
     let opt = ClarabelOptions {
         tol: 1e-10,
         max_iter: 200,
@@ -439,65 +439,71 @@ fn clarabel_solve(qp: &controller::qp::QpData) -> (f64, Vec<f64>) {
 /// closed loops with active penalties (UAV with spheres ahead, the ball-on-plate's
 /// keep-in ellipses), the QP with the rows added back has the same optimum and the
 /// same (x, u, θ), and the slacks of the reduced QP come out non-negative.
+/// The QP `qp` of step `k` and the same QP with its sign rows restored have
+/// the same optimum and the same (x, u, θ), and the reduced QP's slacks are
+/// non-negative; returns whether a penalty slack is active.
+fn sign_rows_are_redundant_in(name: &str, k: usize, qp: &QpData) -> bool {
+    let full = with_sign_rows(qp);
+    assert!(full.b.len() > qp.b.len(), "{name}: no priced slack");
+    let (o1, z1) = clarabel_solve(qp);
+    let (o2, z2) = clarabel_solve(&full);
+    let scale = 1.0 + o1.abs().max(o2.abs()) + qp.obj_offset.abs();
+    assert!(
+        (o1 - o2).abs() <= 1e-7 * scale,
+        "{name} step {k}: objective {o1} vs {o2}"
+    );
+    let lay = &qp.layout;
+    let mut max_slack: f64 = 0.0;
+    for j in 0..lay.theta_off + lay.ntheta {
+        let in_av = (0..=lay.horizon + 1).any(|p| j >= lay.av(p) && j < lay.av(p) + lay.n_av);
+        if in_av {
+            max_slack = max_slack.max(z1[j]);
+            assert!(z1[j] >= -1e-7, "{name} step {k}: slack {j} = {}", z1[j]);
+        } else {
+            // Loose: the UAV's cost is ~1e6 with input weights of 0.1, so a
+            // 1e-10 relative optimum fixes z only to ~1e-4. Equality of the
+            // optima plus feasibility of z1 for the full QP (its slacks are
+            // ≥ 0) is the exact argument; this catches gross differences.
+            assert!(
+                (z1[j] - z2[j]).abs() <= 1e-3 * (1.0 + z2[j].abs()),
+                "{name} step {k}: z[{j}] {} vs {}",
+                z1[j],
+                z2[j]
+            );
+        }
+    }
+    max_slack > 1e-6
+}
+
+/// Dropping the sign rows of the quadratic penalty slacks changes nothing: on QPs of
+/// closed loops with active penalties (UAV with spheres ahead, the ball-on-plate's
+/// keep-in ellipses), the QP with the rows added back has the same optimum and the
+/// same (x, u, θ), and the slacks of the reduced QP come out non-negative.
 #[test]
 fn dropped_sign_rows_are_redundant() {
-    let mut cases = vec![("ball_plate_t1.toml", 0usize, 30usize)];
-    if uav_or_skip().is_some() {
-        cases.push(("uav_cluttered.toml", 8, 40));
-    }
+    let cases = [
+        ("ball_plate_t1.toml", 0usize, 30usize),
+        ("uav_cluttered.toml", 8, 40),
+    ];
     let (mut checked, mut active) = (0, 0);
     for (name, spheres, steps) in cases {
-        let s = util::load(name);
-        let mut ctl = Controller::from_scenario(&s).expect("controller");
-        let d = ctl.design().clone();
-        let target = s.controller.target.clone();
-        let mut x = s.plant.x0.clone();
+        let s = testing::load(name);
+        let mut cl = ClosedLoop::on_prediction(&s)
+            .expect("controller")
+            .with_budget(Duration::from_secs(5));
         for k in 0..steps {
             let obs = if spheres > 0 {
-                controller::penalty::spheres_ahead(spheres, &x, &target)
+                spheres_ahead(spheres, &cl.x, &cl.target)
             } else {
                 Vec::new()
             };
-            let u = ctl
-                .step(&x, &obs, &target, Duration::from_secs(5))
-                .u
-                .clone();
+            let u = cl.control(&obs).u.clone();
             if k % 5 == 4 {
-                let qp = ctl.problem().qp.clone();
-                let full = with_sign_rows(&qp);
-                assert!(full.b.len() > qp.b.len(), "{name}: no priced slack");
-                let (o1, z1) = clarabel_solve(&qp);
-                let (o2, z2) = clarabel_solve(&full);
-                let scale = 1.0 + o1.abs().max(o2.abs()) + qp.obj_offset.abs();
-                assert!(
-                    (o1 - o2).abs() <= 1e-7 * scale,
-                    "{name} step {k}: objective {o1} vs {o2}"
-                );
-                let lay = &qp.layout;
-                let mut max_slack: f64 = 0.0;
-                for j in 0..lay.theta_off + lay.ntheta {
-                    let in_av =
-                        (0..=lay.horizon + 1).any(|p| j >= lay.av(p) && j < lay.av(p) + lay.n_av);
-                    if in_av {
-                        max_slack = max_slack.max(z1[j]);
-                        assert!(z1[j] >= -1e-7, "{name} step {k}: slack {j} = {}", z1[j]);
-                    } else {
-                        // Loose: the UAV's cost is ~1e6 with input weights of 0.1, so a
-                        // 1e-10 relative optimum fixes z only to ~1e-4. Equality of the
-                        // optima plus feasibility of z1 for the full QP (its slacks are
-                        // ≥ 0) is the exact argument; this catches gross differences.
-                        assert!(
-                            (z1[j] - z2[j]).abs() <= 1e-3 * (1.0 + z2[j].abs()),
-                            "{name} step {k}: z[{j}] {} vs {}",
-                            z1[j],
-                            z2[j]
-                        );
-                    }
-                }
+                let qp = cl.ctl.problem().qp.clone();
                 checked += 1;
-                active += usize::from(max_slack > 1e-6);
+                active += usize::from(sign_rows_are_redundant_in(name, k, &qp));
             }
-            x = d.predict(&x, &u);
+            cl.advance(&u);
         }
     }
     assert!(
@@ -517,21 +523,18 @@ fn dropped_sign_rows_are_redundant() {
 /// improve plans.
 #[test]
 fn unconverged_plans_never_raise_the_avoidance_cost() {
-    let Some(mut s) = uav_or_skip() else {
-        return;
-    };
+    let mut s = uav();
     s.controller.horizon = 150;
     s.controller.solver.qp_backend = QpBackend::Clarabel;
     s.controller.solver.qp_max_iter = 16;
     s.validate().unwrap();
-    let target = s.controller.target.clone();
-    let mut ctl = Controller::from_scenario(&s).unwrap();
-    let d = ctl.design().clone();
-    let mut x = s.plant.x0.clone();
+    let mut cl = ClosedLoop::on_prediction(&s)
+        .unwrap()
+        .with_budget(Duration::from_secs(30));
     let (mut refused, mut unconverged, mut moved) = (0, 0, 0);
     for _ in 0..40 {
-        let obs = controller::penalty::spheres_ahead(2, &x, &target);
-        let out = ctl.step(&x, &obs, &target, Duration::from_secs(30)).clone();
+        let obs = spheres_ahead(2, &cl.x, &cl.target);
+        let out = cl.step(&obs);
         assert!(out.cost <= out.cost_candidate);
         assert!(
             out.cost_avoid <= out.cost_candidate_avoid,
@@ -543,7 +546,6 @@ fn unconverged_plans_never_raise_the_avoidance_cost() {
         refused += out.refused_trials;
         unconverged += usize::from(matches!(out.last_qp, Some(QpStatus::MaxIterations)));
         moved += usize::from(out.cost < out.cost_candidate);
-        x = d.predict(&x, &out.u);
     }
     eprintln!("{refused} trials refused, {unconverged} steps ending unconverged, {moved} moved");
     assert!(refused > 0, "no trial went deeper: the test shows nothing");

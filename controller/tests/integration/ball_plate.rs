@@ -1,11 +1,10 @@
-//! Ball-on-plate closed loop against the nonlinear RK4 plant (issue 3, test 3) and
-//! the monotonicity of V_N along it (test 4).
-
-mod util;
+//! Ball-on-plate closed loop against the nonlinear RK4 plant, and the
+//! monotonicity of V_N along it.
 
 use std::time::Duration;
 
-use common::scenario::Discretization;
+use common::scenario::{Discretization, Scenario};
+use controller::testing::{self, ClosedLoop};
 use controller::{Controller, Status};
 
 struct Run {
@@ -23,22 +22,27 @@ fn run(name: &str, disc: Discretization, seconds: f64) -> Run {
     run_with(name, disc, seconds, |_| {})
 }
 
+/// The plate Y1 ∪ Y2 of the paper's ball-on-plate (no margin): the two
+/// quadratic forms yᵀE₁y and yᵀE₂y; the ball is on the plate when either is ≤ 1.
+fn plate_level(y: &[f64]) -> (f64, f64) {
+    let q1 = 16.0 * y[0] * y[0] + 0.5 * y[1] * y[1];
+    let q2 = 5.8551 * y[0] * y[0] + 2.0 * 7.3707 * y[0] * y[1] + 10.6449 * y[1] * y[1];
+    (q1, q2)
+}
+
 /// [`run`] on the scenario as `tweak` leaves it.
 fn run_with(
     name: &str,
     disc: Discretization,
     seconds: f64,
-    tweak: impl FnOnce(&mut common::scenario::Scenario),
+    tweak: impl FnOnce(&mut Scenario),
 ) -> Run {
-    let mut s = util::load(name);
+    let mut s = testing::load(name);
     s.controller.discretization = disc;
     tweak(&mut s);
-    let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
-    let mut ctl = Controller::from_scenario(&s).expect("design");
+    let mut cl = ClosedLoop::on_plant(&s).expect("closed loop");
     let ts = s.controller.ts;
-    let sub = s.plant.substeps as usize;
-    let mut x = s.plant.x0.clone();
-    let target = s.controller.target.clone();
+    let target = cl.target.clone();
     let steps = (seconds / ts).round() as usize;
     let mut min_margin = f64::INFINITY;
     let mut statuses = Vec::new();
@@ -48,14 +52,14 @@ fn run_with(
     let mut slack_steps = 0;
     let mut y_a = vec![];
     let check = |x: &[f64], mm: &mut f64| {
-        let (q1, q2) = util::plate_level(&x[..2]);
+        let (q1, q2) = plate_level(&x[..2]);
         // inside Y1 ∪ Y2 ⇔ min(q1, q2) ≤ 1; margin = 1 − min
         *mm = mm.min(1.0 - q1.min(q2));
     };
     for _ in 0..steps {
-        check(&x, &mut min_margin);
-        ys.push([x[0], x[1]]);
-        let out = ctl.step(&x, &[], &target, Duration::from_secs(10)).clone();
+        check(&cl.x, &mut min_margin);
+        ys.push([cl.x[0], cl.x[1]]);
+        let out = cl.control(&[]).clone();
         statuses.push(out.status);
         max_sqp = max_sqp.max(out.sqp_iters);
         if out.cost > out.cost_candidate * (1.0 + 1e-12) + 1e-12 {
@@ -65,11 +69,9 @@ fn run_with(
             slack_steps += 1;
         }
         y_a = out.y_a.clone();
-        for _ in 0..sub {
-            util::rk4(plant.as_ref(), &mut x, &out.u, ts / sub as f64);
-            check(&x, &mut min_margin);
-        }
+        cl.advance_observed(&out.u, |x| check(x, &mut min_margin));
     }
+    let x = &cl.x;
     Run {
         final_err: [x[0] - target[0], x[1] - target[1]],
         min_margin,
@@ -113,12 +115,12 @@ fn assert_reaches_on_plate(r: &Run, tol: f64) {
 /// The terminal invariant set's scenario stays on the plate between the samples
 /// too (the margin is checked at every RK4 substep). With t1's avoidance margin of
 /// 0.15 the freer plan keeps that margin at the samples but cuts the plate's
-/// corner between two of them (measured: margin −6.7e-3 at t = 3.175 s), which is
-/// why the scenario ships with 0.2; this test checks both.
+/// corner between two of them, which is why the scenario ships with 0.2; this
+/// test checks both.
 #[test]
 fn t1_invariant_set_stays_on_plate_between_samples() {
     let dir = std::env::temp_dir().join(format!("inv-bp-{}", std::process::id()));
-    let cache = |s: &mut common::scenario::Scenario| {
+    let cache = |s: &mut Scenario| {
         s.controller.invariant_set.cache_dir = dir.clone();
     };
     let r = run_with(
@@ -148,7 +150,7 @@ fn t1_invariant_set_stays_on_plate_between_samples() {
 
 /// g2 of the paper with the safety level γ = 0.15: y'E2y − 1 + 0.15.
 fn g2(y: &[f64]) -> f64 {
-    util::plate_level(y).1 - 1.0 + 0.15
+    plate_level(y).1 - 1.0 + 0.15
 }
 
 #[test]
@@ -202,52 +204,63 @@ fn euler_report() {
     }
 }
 
+/// The least V_N that `refc` (long solves) reaches at `x` from the controller's
+/// plan, its candidate and 12 random starts (θ from a random steady position on
+/// the plate, random inputs).
+fn best_multistart(
+    ctl: &Controller,
+    refc: &mut Controller,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    x: &[f64],
+    target: &[f64],
+) -> f64 {
+    use rand::Rng;
+    let d = ctl.design();
+    let mut best = f64::INFINITY;
+    let mut starts = vec![ctl.plan().clone(), ctl.candidate().clone()];
+    for _ in 0..12 {
+        let mut p = ctl.plan().clone();
+        let py: f64 = rng.gen_range(-1.0..1.0);
+        let px: f64 = rng.gen_range(-0.4..0.4);
+        for t in 0..d.ntheta {
+            p.theta[t] = 0.0;
+        }
+        // θ from a random steady position on the plate
+        let want = nalgebra::DVector::from_vec(vec![px, py]);
+        let th = d.m_y.clone().pseudo_inverse(1e-12).unwrap() * want;
+        p.theta.copy_from_slice(th.as_slice());
+        for v in p.u.iter_mut() {
+            *v = rng.gen_range(-0.2..0.2);
+        }
+        starts.push(p);
+    }
+    for st in &starts {
+        refc.reset();
+        let r = refc.step_from(st, x, &[], target, Duration::from_secs(10));
+        best = best.min(r.cost);
+    }
+    best
+}
+
 #[test]
 fn near_optimal_against_multistart_long_solves() {
-    use rand::{Rng, SeedableRng};
-    let s = util::load("ball_plate_t1.toml");
-    let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
-    let mut ctl = Controller::from_scenario(&s).unwrap();
+    use rand::SeedableRng;
+    let s = testing::load("ball_plate_t1.toml");
+    let mut cl = ClosedLoop::on_plant(&s).expect("closed loop");
     let mut refc = Controller::from_scenario(&s).unwrap();
     refc.set_sqp_limits(100, 1e-12);
-    let ts = s.controller.ts;
-    let sub = s.plant.substeps as usize;
-    let target = s.controller.target.clone();
-    let mut x = s.plant.x0.clone();
+    let target = cl.target.clone();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let d = ctl.design().clone();
     let mut worst: f64 = 0.0;
     let mut checked = 0;
     // 20 states of the transient (0–10 s); after that V_N < 1e-2 and the QP tolerance
     // (1e-8) dominates any relative comparison. The QP tolerance bounds the gap: the
     // exact L1 penalties (ρ = 1e6) turn a primal residual r into up to ρ·r of V_N.
     for k in 0..40 {
-        let out = ctl.step(&x, &[], &target, Duration::from_secs(10)).clone();
+        let out = cl.control(&[]).clone();
         if k % 2 == 0 && checked < 20 {
             checked += 1;
-            let mut best = f64::INFINITY;
-            let mut starts = vec![ctl.plan().clone(), ctl.candidate().clone()];
-            for _ in 0..12 {
-                let mut p = ctl.plan().clone();
-                let py: f64 = rng.gen_range(-1.0..1.0);
-                let px: f64 = rng.gen_range(-0.4..0.4);
-                for t in 0..d.ntheta {
-                    p.theta[t] = 0.0;
-                }
-                // θ from a random steady position on the plate
-                let want = nalgebra::DVector::from_vec(vec![px, py]);
-                let th = d.m_y.clone().pseudo_inverse(1e-12).unwrap() * want;
-                p.theta.copy_from_slice(th.as_slice());
-                for v in p.u.iter_mut() {
-                    *v = rng.gen_range(-0.2..0.2);
-                }
-                starts.push(p);
-            }
-            for st in &starts {
-                refc.reset();
-                let r = refc.step_from(st, &x, &[], &target, Duration::from_secs(10));
-                best = best.min(r.cost);
-            }
+            let best = best_multistart(&cl.ctl, &mut refc, &mut rng, &cl.x, &target);
             let gap = (out.cost - best) / best.abs().max(1e-9);
             worst = worst.max(gap);
             eprintln!(
@@ -255,9 +268,7 @@ fn near_optimal_against_multistart_long_solves() {
                 out.cost, best, gap, out.status, out.sqp_iters, out.qp_iters, out.cost_soft
             );
         }
-        for _ in 0..sub {
-            util::rk4(plant.as_ref(), &mut x, &out.u, ts / sub as f64);
-        }
+        cl.advance(&out.u);
     }
     eprintln!("worst relative gap over {checked} states: {worst:.3e}");
     assert_eq!(checked, 20);

@@ -1,4 +1,4 @@
-//! The one-QP optimality certificate of the SQP loop (issue 11).
+//! The one-QP optimality certificate of the SQP loop.
 //!
 //! A step may end after a single QP when no avoidance penalty is active at the
 //! QP's plan (true penalty zero, QP slack terms zero): the plan is then a global
@@ -10,15 +10,9 @@
 
 use std::time::Duration;
 
-use common::scenario::{QpBackend, Scenario};
+use common::scenario::QpBackend;
+use controller::testing::{ClosedLoop, load as scenario, spheres_ahead};
 use controller::{Controller, Status};
-
-fn scenario(name: &str) -> Scenario {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../scenarios")
-        .join(name);
-    Scenario::load(p).expect("scenario")
-}
 
 /// Closed loop on the prediction model; for every certified (one-QP, optimal)
 /// step, re-solves from the certified plan and with Clarabel.
@@ -27,24 +21,25 @@ fn scenario(name: &str) -> Scenario {
 fn check(name: &str, steps: usize, n_spheres: usize, qp_tol: f64, rel_tol: f64) {
     let mut s = scenario(name);
     s.controller.solver.qp_tol = qp_tol;
-    let mut ctl = Controller::from_scenario(&s).expect("controller");
+    let budget = Duration::from_secs(5);
+    let mut cl = ClosedLoop::on_prediction(&s)
+        .expect("controller")
+        .with_budget(budget);
     let mut again = Controller::from_scenario(&s).expect("controller");
     let mut sc = s.clone();
     sc.controller.solver.qp_backend = QpBackend::Clarabel;
     sc.controller.solver.qp_tol = 1e-9;
     let mut reference = Controller::from_scenario(&sc).expect("controller");
-    let d = ctl.design().clone();
     let target = s.controller.target.clone();
-    let budget = Duration::from_secs(5);
-    let mut x = s.plant.x0.clone();
     let mut certified = 0;
     for k in 0..steps {
+        let x = cl.x.clone();
         let obs = if n_spheres > 0 {
-            controller::penalty::spheres_ahead(n_spheres, &x, &target)
+            spheres_ahead(n_spheres, &x, &target)
         } else {
             Vec::new()
         };
-        let out = ctl.step(&x, &obs, &target, budget).clone();
+        let out = cl.control(&obs).clone();
         let r = reference.step(&x, &obs, &target, budget).clone();
         if out.sqp_iters == 1 && out.status == Status::Optimal {
             certified += 1;
@@ -52,7 +47,7 @@ fn check(name: &str, steps: usize, n_spheres: usize, qp_tol: f64, rel_tol: f64) 
                 out.cost_avoid == 0.0,
                 "{name} step {k}: certified with a penalty"
             );
-            let plan = ctl.plan().clone();
+            let plan = cl.ctl.plan().clone();
             let o2 = again.step_from(&plan, &x, &obs, &target, budget).clone();
             let tol = rel_tol * out.cost.abs().max(1.0);
             assert!(
@@ -70,7 +65,7 @@ fn check(name: &str, steps: usize, n_spheres: usize, qp_tol: f64, rel_tol: f64) 
                 r.cost
             );
         }
-        x = d.predict(&x, &out.u);
+        cl.advance(&out.u);
     }
     assert!(
         certified * 4 >= steps,
@@ -136,7 +131,9 @@ fn almost_solved_qps_do_not_certify() {
     use controller::qp_structured::{StructuredOptions, StructuredQp};
     let s = scenario("ball_plate_t1.toml");
     let sc = &s.controller.solver;
-    let mut real = Controller::from_scenario(&s).expect("controller");
+    let mut real = ClosedLoop::on_prediction(&s)
+        .expect("controller")
+        .with_budget(Duration::from_secs(5));
     let pb = Problem::new(controller::design::Design::from_scenario(&s).unwrap(), &s);
     let inner = StructuredQp::new(&pb.qp, StructuredOptions::from_config(sc)).unwrap();
     let mut almost = Controller::with_solver(
@@ -145,19 +142,17 @@ fn almost_solved_qps_do_not_certify() {
         sc.max_sqp_iters,
         sc.sqp_tol,
     );
-    let target = s.controller.target.clone();
-    let d = real.design().clone();
-    let budget = Duration::from_secs(5);
-    let mut x = s.plant.x0.clone();
+    let (budget, target) = (real.budget, real.target.clone());
     let (mut one_real, mut one_almost) = (0, 0);
     for k in 0..30 {
-        let a = real.step(&x, &[], &target, budget).clone();
+        let x = real.x.clone();
+        let a = real.control(&[]).clone();
         let b = almost.step(&x, &[], &target, budget).clone();
         one_real += usize::from(a.sqp_iters == 1);
         one_almost += usize::from(b.sqp_iters == 1);
         let rel = (a.cost - b.cost).abs() / a.cost.abs().max(1.0);
         assert!(rel <= 1e-4, "step {k}: V_N {} vs {}", a.cost, b.cost);
-        x = d.predict(&x, &a.u);
+        real.advance(&a.u);
     }
     assert!(
         one_almost * 2 <= one_real,

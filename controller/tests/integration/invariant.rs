@@ -1,8 +1,6 @@
-//! The terminal invariant set for tracking Ω_tᵃ (issue 10): closed form,
+//! The terminal invariant set for tracking Ω_tᵃ: closed form,
 //! brute force, invariance, redundancy, limits, cache, and the enlarged
 //! feasible region.
-
-mod util;
 
 use common::scenario::{Scenario, Terminal};
 use controller::design::{Design, TerminalKind};
@@ -10,6 +8,7 @@ use controller::invariant::{
     InvariantSetError, InvariantSetOptions, LpMax, Origin, Polytope, hard_infeasibility,
     load_or_compute, lp_max, maximal_admissible_set, tracking_set, tracking_system,
 };
+use controller::testing::{self, ClosedLoop};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -68,7 +67,7 @@ target = [0.1]
 /// invariant: Ω = {|x| ≤ 1, |K||x − x_a| ≤ 1, |x_a| ≤ λ} (6 facets, none redundant).
 #[test]
 fn scalar_integrator_matches_closed_form() {
-    let s = util::parse(SCALAR);
+    let s = testing::parse(SCALAR);
     let d = design(&s);
     let p_exact = (1.0 + 5f64.sqrt()) / 2.0;
     let k = -p_exact / (1.0 + p_exact);
@@ -110,7 +109,7 @@ fn scalar_integrator_matches_closed_form() {
 /// and membership by long simulations of random points.
 #[test]
 fn double_integrator_matches_brute_force() {
-    let s = util::load("fixtures/valid-double-integrator.toml");
+    let s = testing::load("fixtures/valid-double-integrator.toml");
     let d = design(&s);
     let (aw, h0, g0) = tracking_system(&d).unwrap();
     let (set, stats) =
@@ -180,7 +179,7 @@ fn double_integrator_matches_brute_force() {
 }
 
 fn ball_plate_set() -> (Design, Polytope) {
-    let s = util::load("ball_plate_t1_invariant.toml");
+    let s = testing::load("ball_plate_t1_invariant.toml");
     let d = design(&s);
     let (set, stats) = tracking_set(&d, &InvariantSetOptions::default()).unwrap();
     eprintln!(
@@ -301,7 +300,7 @@ fn ball_plate_set_has_no_redundant_rows() {
 
 #[test]
 fn iteration_limit_gives_a_clear_error() {
-    let s = util::load("fixtures/valid-double-integrator.toml");
+    let s = testing::load("fixtures/valid-double-integrator.toml");
     let d = design(&s);
     let opt = InvariantSetOptions {
         max_iterations: 2,
@@ -334,7 +333,7 @@ fn iteration_limit_gives_a_clear_error() {
 
 #[test]
 fn cache_roundtrip_and_key() {
-    let s = util::load("ball_plate_t1_invariant.toml");
+    let s = testing::load("ball_plate_t1_invariant.toml");
     let d = design(&s);
     let dir = std::env::temp_dir().join(format!("inv-cache-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -365,7 +364,7 @@ fn cache_roundtrip_and_key() {
 /// cost is the DARE's P, and the QP is built.
 #[test]
 fn invariant_set_scenario_designs_with_p_and_polyhedron() {
-    let mut s = util::load("ball_plate_t1_invariant.toml");
+    let mut s = testing::load("ball_plate_t1_invariant.toml");
     s.controller.invariant_set.cache_dir =
         std::env::temp_dir().join(format!("inv-scn-{}", std::process::id()));
     let d = Design::from_scenario(&s).unwrap();
@@ -373,7 +372,7 @@ fn invariant_set_scenario_designs_with_p_and_polyhedron() {
     assert!(d.terminal.rhs.len() > 10);
     assert_eq!(d.p_term, d.p_lqr);
     let r = controller::check_scenario(&s).unwrap();
-    let se = util::load("ball_plate_t1.toml");
+    let se = testing::load("ball_plate_t1.toml");
     let re = controller::check_scenario(&se).unwrap();
     // Same variables except one slack per terminal row.
     assert_eq!(r.n_var - re.n_var, d.terminal.rhs.len() - d.nx);
@@ -384,7 +383,7 @@ fn invariant_set_scenario_designs_with_p_and_polyhedron() {
 /// with the equality within N = 8 while most of the plate is with Ω.
 #[test]
 fn invariant_set_enlarges_the_feasible_region() {
-    let s = util::load("ball_plate_t1_invariant.toml");
+    let s = testing::load("ball_plate_t1_invariant.toml");
     let de = design(&s);
     let mut s2 = s.clone();
     s2.controller.invariant_set.cache_dir =
@@ -416,26 +415,22 @@ fn invariant_set_enlarges_the_feasible_region() {
 /// never active, the ball stays inside Z and converges to y_t1.
 #[test]
 fn closed_loop_from_state_infeasible_for_equality() {
-    let mut s = util::load("ball_plate_t1_invariant.toml");
+    let mut s = testing::load("ball_plate_t1_invariant.toml");
     s.controller.invariant_set.cache_dir =
         std::env::temp_dir().join(format!("inv-cl-{}", std::process::id()));
-    let plant = plant_sim::model::build_model(&s.plant, false).unwrap();
-    let mut ctl = controller::Controller::from_scenario(&s).unwrap();
-    let mut x = vec![0.0, -1.2, 0.0, 0.0, 0.0, 0.4, 0.0, 0.0];
-    let target = s.controller.target.clone();
+    let mut cl = ClosedLoop::on_plant(&s).expect("closed loop");
+    cl.x = vec![0.0, -1.2, 0.0, 0.0, 0.0, 0.4, 0.0, 0.0];
+    let target = cl.target.clone();
     let ts = s.controller.ts;
-    let sub = s.plant.substeps as usize;
     let mut slack = 0;
     for _ in 0..(20.0 / ts) as usize {
-        let out = ctl
-            .step(&x, &[], &target, std::time::Duration::from_secs(10))
-            .clone();
+        let out = cl.control(&[]).clone();
         slack += usize::from(out.slack_active);
-        for _ in 0..sub {
-            util::rk4(plant.as_ref(), &mut x, &out.u, ts / sub as f64);
+        cl.advance_observed(&out.u, |x| {
             assert!(x[0].abs() <= 2.0 && x[1].abs() <= 2.0);
-        }
+        });
     }
+    let x = &cl.x;
     let err = ((x[0] - target[0]).powi(2) + (x[1] - target[1]).powi(2)).sqrt();
     assert_eq!(slack, 0);
     assert!(err < 2e-3, "final error {err}");

@@ -328,11 +328,7 @@ impl<F: FnMut(&State) -> Vec<f64>> Link for LawLink<F> {
 }
 
 fn uav_scenario() -> Scenario {
-    let mut sc = Scenario::load(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../scenarios/uav_cluttered.toml"
-    ))
-    .unwrap();
+    let mut sc = crate::support::load("uav_cluttered.toml");
     sc.run.duration_s = 1.0;
     sc.plant.noise.process_std = vec![0.05];
     sc.plant.noise.measurement_std = vec![0.01];

@@ -1,7 +1,7 @@
 //! The lidar process over iceoryx2: lockstep answers every state (and duplicates), realtime
 //! scans on its timer from the newest state, FINAL and SIGTERM end the run with records.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use common::Scenario;
@@ -11,9 +11,10 @@ use common::topics::{ObstacleTopic, Receiver, Sender, StateTopic, create_node};
 use lidar_sim::node::{RunOptions, RunSummary, run};
 use lidar_sim::{Sensor, position_from_state};
 
+use crate::support::scenario_path;
+
 fn scenario() -> Scenario {
-    Scenario::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/uav_cluttered.toml"))
-        .expect("scenario")
+    crate::support::load("uav_cluttered.toml")
 }
 
 fn out_dir(name: &str) -> PathBuf {
@@ -178,10 +179,9 @@ fn realtime_scans_newest_state_on_timer() {
 #[test]
 fn binary_check_and_sigterm() {
     let exe = env!("CARGO_BIN_EXE_lidar-sim");
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let ok = std::process::Command::new(exe)
         .args(["--check", "--scenario"])
-        .arg(root.join("scenarios/uav_cluttered.toml"))
+        .arg(scenario_path("uav_cluttered.toml"))
         .output()
         .expect("run");
     assert!(ok.status.success());
@@ -191,7 +191,7 @@ fn binary_check_and_sigterm() {
     );
     let bad = std::process::Command::new(exe)
         .args(["--check", "--scenario"])
-        .arg(root.join("scenarios/fixtures/invalid-sensor-range.toml"))
+        .arg(scenario_path("fixtures/invalid-sensor-range.toml"))
         .output()
         .expect("run");
     assert!(!bad.status.success());
@@ -199,7 +199,7 @@ fn binary_check_and_sigterm() {
     let out = out_dir("sigterm");
     let mut child = std::process::Command::new(exe)
         .arg("--scenario")
-        .arg(root.join("scenarios/uav_cluttered.toml"))
+        .arg(scenario_path("uav_cluttered.toml"))
         .args([
             "--prefix",
             &format!("test/lidar-sigterm-{}", std::process::id()),

@@ -1,4 +1,4 @@
-//! The solver in trouble (issue 8): every failing QP status is a status of the
+//! The solver in trouble: every failing QP status is a status of the
 //! step, never an error. A scripted backend returns each status in turn; the
 //! controller must fall back to the Lemma-3 shifted candidate (or the best
 //! iterate) with an input inside the bounds, and never use a non-finite iterate.
@@ -43,11 +43,7 @@ impl QpSolver for Scripted {
 }
 
 fn scenario() -> Scenario {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../scenarios/ball_plate_t1.toml"
-    );
-    Scenario::load(path).expect("scenario")
+    controller::testing::load("ball_plate_t1.toml")
 }
 
 fn controller_with(s: &Scenario, status: QpStatus, fill: f64, fail_update: bool) -> Controller {

@@ -245,9 +245,8 @@ fn check_flag_validates_without_ipc() {
     assert!(String::from_utf8_lossy(&out.stdout).starts_with("OK "));
     let bad = Command::new(env!("CARGO_BIN_EXE_plant-sim"))
         .args(["--check", "--scenario"])
-        .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../scenarios/fixtures/invalid-x0-dim.toml"
+        .arg(crate::support::scenario_path(
+            "fixtures/invalid-x0-dim.toml",
         ))
         .output()
         .unwrap();
