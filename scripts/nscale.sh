@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# N-scaling of the controller step by instructions (issue 11: "N = 150 within 3.5× the
-# N = 50 time", criterion benches plus callgrind counts): one cycle of the bench's
-# windows (`controller/examples/bench_window`) under callgrind, counted inside
-# `Controller::step` only, at N = 50 and N = 150 (--short, --long), and the ratio.
+# N-scaling of the controller step by instructions (criterion benches plus callgrind
+# counts): one cycle of the bench's windows (`controller/examples/bench_window`) under
+# callgrind, counted inside `Controller::step` only, at N = 50 and N = 150 (--short,
+# --long), and the ratio.
 #
 #   scripts/nscale.sh [--no-build] [--case contact|contact_1qp|moving|free] [--short N] [--long N]
 #
@@ -13,8 +13,8 @@
 #   moving       2 spheres placed anew 3 m ahead of every step, one QP per step
 #                (uav_obs2_1qp_N*; only the N = 150 plans touch them)
 #   free         no obstacles, one QP per step (uav_obs0_1qp_N*)
-# A cycle's count is a run with REPS=2 minus one with REPS=1 (the recording pass and the
-# start-up count in both). Needs valgrind; about 1 min per case at N = 50 and 3 min at
+# A cycle's count is a run with --reps 2 minus one with --reps 1 (the recording pass and
+# the start-up count in both). Needs valgrind; about 1 min per case at N = 50 and 3 min at
 # N = 150 on a 2-core VM. Prints one line per horizon and the ratio; exit status 0 on
 # success.
 set -euo pipefail
@@ -35,10 +35,10 @@ while [ $# -gt 0 ]; do
   esac
 done
 case "$case_name" in
-  contact) envs=(SPHERES=static AHEAD=2 SQP=3) ;;
-  contact_1qp) envs=(SPHERES=static AHEAD=2 SQP=1) ;;
-  moving) envs=(SPHERES=moving SQP=1) ;;
-  free) envs=(OBS=0 SQP=1) ;;
+  contact) flags=(--spheres static --ahead 2 --sqp-iters 3) ;;
+  contact_1qp) flags=(--spheres static --ahead 2 --sqp-iters 1) ;;
+  moving) flags=(--spheres moving --sqp-iters 1) ;;
+  free) flags=(--obstacles 0 --sqp-iters 1) ;;
   *) echo "nscale: --case $case_name: expected contact, contact_1qp, moving or free" >&2; exit 2 ;;
 esac
 command -v valgrind > /dev/null || { echo "nscale: valgrind is not installed" >&2; exit 2; }
@@ -53,9 +53,9 @@ trap 'rm -rf "$tmp"' EXIT
 # instructions inside Controller::step for horizon $1 and $2 cycles
 count() {
   local out="$tmp/cg.$1.$2"
-  env "${envs[@]}" NH="$1" REPS="$2" valgrind --tool=callgrind \
+  valgrind --tool=callgrind \
     --toggle-collect='*Controller::step*' --callgrind-out-file="$out" "$bin" \
-    > "$tmp/log.$1.$2" 2>&1 || { echo "nscale: valgrind failed, see below" >&2; cat "$tmp/log.$1.$2" >&2; exit 1; }
+    "${flags[@]}" --horizon "$1" --reps "$2" > "$tmp/log.$1.$2" 2>&1 || { echo "nscale: valgrind failed, see below" >&2; cat "$tmp/log.$1.$2" >&2; exit 1; }
   awk '/^summary:/ { print $2; exit }' "$out"
 }
 

@@ -58,7 +58,7 @@ struct Args {
     #[arg(long, value_enum, default_value_t = Placement::Moving)]
     spheres: Placement,
     /// Distance of the spheres ahead, m (≥ 0).
-    #[arg(long, default_value_t = 3.0, value_parser = distance)]
+    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true, value_parser = distance)]
     ahead: f64,
     /// Recorded steps.
     #[arg(long, default_value_t = 60, value_parser = at_least_one)]
