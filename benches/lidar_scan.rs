@@ -7,17 +7,15 @@
 #![allow(missing_docs)]
 
 use std::hint::black_box;
-use std::path::Path;
 
 use common::Map;
 use common::msg::ObstacleSet;
-use common::scenario::{Scenario, SensorMode};
+use common::scenario::SensorMode;
 use criterion::{Criterion, criterion_group, criterion_main};
 use lidar_sim::{Sensor, SensorSettings};
 
 fn setup(mode: SensorMode) -> (Sensor, Map, Vec<(String, [f64; 3])>) {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let sc = Scenario::load(root.join("scenarios/uav_cluttered.toml")).expect("scenario");
+    let sc = controller::testing::load("uav_cluttered.toml");
     let cfg = sc.sensor.clone().expect("[sensor]");
     let map = Map::load(&sc.map_path().expect("map")).expect("map");
     let mut sensor = Sensor::from_config(&map, &cfg, sc.run.seed).expect("world");
