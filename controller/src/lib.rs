@@ -160,6 +160,8 @@ pub mod problem;
 pub mod qp;
 pub mod record;
 pub mod runtime;
+#[cfg(feature = "testing")]
+pub mod testing;
 
 pub use control::{Controller, DesignReport, Status, StepOutcome, check_scenario};
 pub use design::DesignError;

@@ -19,17 +19,7 @@ use common::scenario::Scenario;
 
 use random_qp::random_qp;
 
-fn scenario(name: &str) -> Scenario {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../scenarios")
-        .join(name);
-    Scenario::load(p).expect("scenario")
-}
-
-/// Obstacles: `n` spheres of radius 2 about 3 m ahead of the UAV.
-fn spheres_ahead(n: usize, x: &[f64], t: &[f64]) -> Vec<Obstacle> {
-    crate::penalty::spheres_ahead(n, x, t)
-}
+use crate::testing::{load as scenario, spheres_ahead};
 
 /// QPs of a closed loop (Clarabel controller, linear prediction model as plant).
 pub(crate) fn record_qps(s: &Scenario, steps: usize, n_obs: usize, every: usize) -> Vec<QpData> {
