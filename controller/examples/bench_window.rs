@@ -166,8 +166,8 @@ fn summarise(
         m.touching
     )?;
     if m.cycle_ms.len() >= 3 {
-        let mut t = m.cycle_ms[1..].to_vec();
-        t.sort_by(f64::total_cmp);
+        let t = stats::sorted(&m.cycle_ms[1..]);
+        let q = |p: f64| stats::percentile(&t, p).unwrap_or(f64::NAN);
         write!(
             report,
             "; {:.3} ms per step at least, {:.3} median ({} cycles)",
@@ -176,10 +176,7 @@ fn summarise(
             t.len()
         )?;
     }
-    if !m.step_ms.is_empty() {
-        let step_ms = &mut m.step_ms;
-        step_ms.sort_by(f64::total_cmp);
-        let q = |p: f64| step_ms[((step_ms.len() - 1) as f64 * p).round() as usize];
+    if let Some(p) = stats::Percentiles::of(&m.step_ms) {
         write!(
             report,
             "; steps p50 / p99 / max {:.3} / {:.3} / {:.3} ms",

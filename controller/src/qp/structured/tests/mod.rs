@@ -14,7 +14,6 @@ use super::data::finite_or_zero;
 use super::{StructuredOptions, StructuredQp};
 use crate::Controller;
 use crate::qp::{ClarabelOptions, ClarabelQp, QpData, QpSolver, QpStatus};
-use common::msg::Obstacle;
 use common::scenario::Scenario;
 
 use random_qp::random_qp;
