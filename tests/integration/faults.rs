@@ -1,4 +1,4 @@
-//! Process faults with the real processes (issue 8): `kill -9` of each process
+//! Process faults with the real processes: `kill -9` of each process
 //! mid-run, the supervisor's restart policy, and a plant swap on the same prefix.
 //! Every test has its own prefix and output dir.
 

@@ -1,8 +1,8 @@
 //! The whole system through `scripts/supervise.sh`: the real plant-sim,
 //! lidar-sim and controller processes over iceoryx2, each test with its own
-//! prefix and output dir (issue 6).
+//! prefix and output dir.
 //!
-//! * ball-on-plate t1/t2 meet the controller issue's closed-loop criteria
+//! * ball-on-plate t1/t2 meet their closed-loop criteria
 //!   (judged by the independent `tmpc-report` on the plant's true trajectory);
 //! * two lockstep runs give bit-identical trajectories;
 //! * a short UAV run on the cluttered map senses obstacles and never collides;
