@@ -12,7 +12,8 @@
 //! Besides the contract it holds two small utilities every process shares:
 //!
 //! * [`stats`] — the one percentile definition (nearest rank) of all summaries;
-//! * [`rt`] — realtime settings (CPU affinity, `SCHED_FIFO`, `mlockall`, PM QoS).
+//! * [`rt`] — realtime settings (CPU affinity, `SCHED_FIFO`, `mlockall`, PM QoS) and
+//!   the periodic timerfd of the realtime loops.
 //!
 //! It never depends on the solver (clarabel) or the geometry engine (parry).
 

@@ -14,6 +14,7 @@ use std::path::PathBuf;
 
 use anyhow::{Result, anyhow};
 use common::msg::State;
+use common::rt::TimerFd;
 use common::scenario::{RunMode, Scenario};
 use common::topics::{ObstacleTopic, Receiver, Sender, StateTopic, create_node};
 use iceoryx2::prelude::*;
@@ -31,62 +32,6 @@ pub struct RunOptions {
     /// iceoryx2 node name.
     pub node_name: String,
 }
-
-/// A periodic `CLOCK_MONOTONIC` timerfd that can be attached to a WaitSet.
-#[derive(Debug)]
-struct TimerFd(FileDescriptor);
-
-impl TimerFd {
-    fn periodic(period_ns: u64) -> Result<TimerFd> {
-        // SAFETY: plain syscall; the returned fd is checked and then owned by `FileDescriptor`.
-        let fd = unsafe {
-            libc::timerfd_create(
-                libc::CLOCK_MONOTONIC,
-                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
-            )
-        };
-        let owned = FileDescriptor::new(fd).ok_or_else(|| anyhow!("timerfd_create failed"))?;
-        let ts = libc::timespec {
-            tv_sec: (period_ns / 1_000_000_000) as libc::time_t,
-            tv_nsec: (period_ns % 1_000_000_000) as libc::c_long,
-        };
-        let spec = libc::itimerspec {
-            it_interval: ts,
-            it_value: ts,
-        };
-        // SAFETY: `fd` is a valid timerfd, `spec` a valid itimerspec; old value not requested.
-        let rc = unsafe { libc::timerfd_settime(fd, 0, &spec, std::ptr::null_mut()) };
-        if rc != 0 {
-            return Err(anyhow!(
-                "timerfd_settime failed: {}",
-                std::io::Error::last_os_error()
-            ));
-        }
-        Ok(TimerFd(owned))
-    }
-
-    /// Consumes the readiness; returns the number of expirations since the last read.
-    fn read(&self) -> u64 {
-        let mut n = 0u64;
-        // SAFETY: reads 8 bytes into a valid u64 from our own non-blocking timerfd.
-        unsafe {
-            libc::read(
-                self.0.native_handle(),
-                &mut n as *mut u64 as *mut libc::c_void,
-                8,
-            )
-        };
-        n
-    }
-}
-
-impl FileDescriptorBased for TimerFd {
-    fn file_descriptor(&self) -> &FileDescriptor {
-        &self.0
-    }
-}
-
-impl SynchronousMultiplexing for TimerFd {}
 
 /// Runs the lidar process until a FINAL state or SIGINT/SIGTERM; writes the records.
 pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunSummary> {

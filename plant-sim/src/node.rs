@@ -21,6 +21,7 @@ use std::time::Duration;
 
 use common::Scenario;
 use common::msg::{Input, State, monotonic_ns};
+use common::rt::TimerFd;
 use common::scenario::{ModelKind, RunMode};
 use common::stats::Percentiles;
 use common::topics::{
@@ -34,77 +35,6 @@ use crate::run::{
     run_lockstep, state_msg, total_steps,
 };
 use crate::sim::Simulator;
-
-/// A periodic `CLOCK_MONOTONIC` timerfd on an absolute grid, attachable to a WaitSet.
-#[derive(Debug)]
-pub struct TimerFd(FileDescriptor);
-
-fn timespec_ns(ns: u64) -> libc::timespec {
-    libc::timespec {
-        tv_sec: (ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (ns % 1_000_000_000) as libc::c_long,
-    }
-}
-
-impl TimerFd {
-    /// A timer first expiring at `first_ns` (CLOCK_MONOTONIC) and then every `period_ns`.
-    pub fn absolute(first_ns: u64, period_ns: u64) -> Result<Self, RunError> {
-        // SAFETY: plain syscall with constant flags; the result is checked.
-        let fd = unsafe {
-            libc::timerfd_create(
-                libc::CLOCK_MONOTONIC,
-                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
-            )
-        };
-        let fd = FileDescriptor::new(fd).ok_or_else(|| {
-            RunError::Other(format!(
-                "timerfd_create failed: {}",
-                std::io::Error::last_os_error()
-            ))
-        })?;
-        let spec = libc::itimerspec {
-            it_interval: timespec_ns(period_ns),
-            it_value: timespec_ns(first_ns),
-        };
-        // SAFETY: `fd` is a valid timerfd we own; `spec` is a valid itimerspec.
-        let rc = unsafe {
-            libc::timerfd_settime(
-                fd.native_handle(),
-                libc::TFD_TIMER_ABSTIME,
-                &spec,
-                core::ptr::null_mut(),
-            )
-        };
-        if rc != 0 {
-            return Err(RunError::Other(format!(
-                "timerfd_settime failed: {}",
-                std::io::Error::last_os_error()
-            )));
-        }
-        Ok(TimerFd(fd))
-    }
-
-    /// Number of expirations since the last read (0 if none); consumes the readiness.
-    pub fn read(&self) -> u64 {
-        let mut n = 0u64;
-        // SAFETY: reading 8 bytes into a u64 from a non-blocking timerfd we own.
-        let r = unsafe {
-            libc::read(
-                self.0.native_handle(),
-                (&mut n as *mut u64).cast::<libc::c_void>(),
-                8,
-            )
-        };
-        if r == 8 { n } else { 0 }
-    }
-}
-
-impl FileDescriptorBased for TimerFd {
-    fn file_descriptor(&self) -> &FileDescriptor {
-        &self.0
-    }
-}
-impl SynchronousMultiplexing for TimerFd {}
 
 /// The plant's ports: node, state sender, input receiver.
 pub struct Ports {

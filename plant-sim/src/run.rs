@@ -33,7 +33,10 @@ pub enum RunError {
     /// The simulator could not be built.
     #[error(transparent)]
     Sim(#[from] SimError),
-    /// Anything else (timer, waitset), with context.
+    /// The realtime timer could not be set up.
+    #[error("timer: {0}")]
+    Timer(#[from] common::rt::RtError),
+    /// Anything else (waitset), with context.
     #[error("{0}")]
     Other(String),
 }

@@ -1,10 +1,15 @@
 //! Realtime settings of a process: CPU affinity, `SCHED_FIFO`, locked memory and a
-//! PM QoS CPU-latency request.
+//! PM QoS CPU-latency request; and the periodic timer of the realtime loops
+//! ([`timer`]).
 //!
 //! Each setting is one call returning a [`RtError`] that says what was refused and
 //! why; none panics. Most need privileges (`CAP_SYS_NICE`, `CAP_IPC_LOCK`, write
 //! access to `/dev/cpu_dma_latency`), so a caller usually logs the error and
 //! continues with the default.
+
+pub mod timer;
+
+pub use timer::TimerFd;
 
 use std::fs::File;
 use std::io::{self, Write};
@@ -49,6 +54,17 @@ pub enum RtError {
     /// The PM QoS device could not be opened or written.
     #[error("PM QoS request ({PM_QOS_DEVICE}): {source}")]
     PmQos {
+        /// The OS error.
+        source: io::Error,
+    },
+    /// A timer period or first expiry of 0 (which would disarm the timer).
+    #[error("timer period and first expiry must be > 0 ns")]
+    TimerPeriod,
+    /// Creating or arming the timerfd failed.
+    #[error("{call} failed: {source}")]
+    Timer {
+        /// The refused call (`timerfd_create`, `timerfd_settime`).
+        call: &'static str,
         /// The OS error.
         source: io::Error,
     },
