@@ -24,7 +24,8 @@
 //!   (x_a, u_a) ∈ λZ is the λ-scaled constraint set about the linearisation
 //!   point (which must lie in the interior of Z).
 
-use common::scenario::{Discretization, Scenario, Terminal, TimeDomain};
+use common::scenario::{ControllerConfig, Discretization, Scenario, Terminal, TimeDomain};
+use models::Model;
 use nalgebra::{DMatrix, DVector};
 
 /// Why a controller could not be designed.
@@ -407,191 +408,46 @@ impl Design {
     }
 
     /// Builds the design from a validated scenario.
+    ///
+    /// The steps run in a fixed order, and the first that fails names the reason:
+    /// horizon and sample time, linearisation point, prediction matrices, the
+    /// rank and controllability checks, LQR, steady-state basis, constraints in
+    /// deviation coordinates, terminal rows and the avoidance outputs.
     pub fn from_scenario(s: &Scenario) -> Result<Design, DesignError> {
         let model =
             models::build_model(&s.plant, true).map_err(|e| DesignError::Model(e.to_string()))?;
-        let (nx, nu, ny) = (model.nx(), model.nu(), model.ny());
+        let (nx, ny) = (model.nx(), model.ny());
         let c = &s.controller;
-        if c.horizon == 0 {
-            return Err(DesignError::Invalid("horizon N must be ≥ 1".into()));
-        }
-        if !(c.ts.is_finite() && c.ts > 0.0) {
-            return Err(DesignError::Invalid(format!("Ts = {} must be > 0", c.ts)));
-        }
-        let (x_eq, u_eq) = match &c.linearization {
-            Some(lp) => (lp.x.clone(), lp.u.clone()),
-            None => model.equilibrium(),
-        };
-        if x_eq.len() != nx || u_eq.len() != nu {
-            return Err(DesignError::Invalid(
-                "linearisation point has wrong dimensions".into(),
-            ));
-        }
-        let mut f0 = vec![0.0; nx];
-        model.f(&x_eq, &u_eq, &mut f0);
-        let discrete = model.time_domain() == TimeDomain::Discrete;
-        if discrete {
-            for i in 0..nx {
-                f0[i] -= x_eq[i];
-            }
-        }
-        let fnorm = f0.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let xs = x_eq
-            .iter()
-            .chain(u_eq.iter())
-            .fold(1.0f64, |m, v| m.max(v.abs()));
-        if fnorm.is_nan() || fnorm > 1e-8 * xs {
-            return Err(DesignError::NotEquilibrium(fnorm));
-        }
-        let mut av = vec![0.0; nx * nx];
-        let mut bv = vec![0.0; nx * nu];
-        model.jacobians(&x_eq, &u_eq, &mut av, &mut bv);
-        let mut cv = vec![0.0; ny * nx];
-        let mut dv = vec![0.0; ny * nu];
-        model.output_jacobians(&x_eq, &u_eq, &mut cv, &mut dv);
-        let mut y_eq = vec![0.0; ny];
-        model.output(&x_eq, &u_eq, &mut y_eq);
-        let ac = dm(nx, nx, &av);
-        let bc = dm(nx, nu, &bv);
-        let (a, b) = if discrete {
-            (ac, bc)
-        } else {
-            discretize(&ac, &bc, c.ts, c.discretization)
-        };
-        let cm = dm(ny, nx, &cv);
-        let dmat = dm(ny, nu, &dv);
-        for (name, m) in [("A", &a), ("B", &b), ("C", &cm), ("D", &dmat)] {
-            if !m.iter().all(|v| v.is_finite()) {
-                return Err(DesignError::Invalid(format!(
-                    "prediction matrix {name} is not finite"
-                )));
-            }
-        }
-        // Rank condition (6).
-        let eye = DMatrix::<f64>::identity(nx, nx);
-        let rank6 = match common::scenario::rank_condition(&(&a - &eye), &b, &cm, &dmat) {
-            Ok(()) => nx + ny,
-            Err(r) => {
-                return Err(DesignError::RankCondition {
-                    rank: r,
-                    needed: nx + ny,
-                });
-            }
-        };
-        let rc = krylov_rank(&a, &b, nx);
-        if rc < nx {
-            return Err(DesignError::Uncontrollable { rank: rc, nx });
-        }
-        if c.terminal == Terminal::Equality {
-            let rn = krylov_rank(&a, &b, c.horizon);
-            if rn < nx {
-                return Err(DesignError::NotNStepControllable {
-                    rank: rn,
-                    nx,
-                    horizon: c.horizon,
-                });
-            }
-        }
+        check_horizon_and_ts(c)?;
+        let (x_eq, u_eq) = linearization_point(model.as_ref(), c)?;
+        let pm = prediction_matrices(model.as_ref(), &x_eq, &u_eq, c)?;
+        let rank6 = check_structure(&pm, c)?;
         let q = weight(&c.q);
         let r = weight(&c.r);
         let kappa = weight(&c.kappa);
-        let (p_lqr, k, dare_residual) = solve_dare(&a, &b, &q, &r)?;
-        let rho = spectral_radius(&(&a + &b * &k));
+        let (p_lqr, k, dare_residual) = solve_dare(&pm.a, &pm.b, &q, &r)?;
+        let rho = spectral_radius(&(&pm.a + &pm.b * &k));
         if rho.is_nan() || rho >= 1.0 {
             return Err(DesignError::Dare(format!(
                 "A + BK is not Schur (spectral radius {rho:.6})"
             )));
         }
-        // Steady-state parametrisation.
-        let mut abm = DMatrix::zeros(nx, nx + nu);
-        abm.view_mut((0, 0), (nx, nx)).copy_from(&(&a - &eye));
-        abm.view_mut((0, nx), (nx, nu)).copy_from(&b);
-        let mth = null_space(&abm);
-        let ntheta = mth.ncols();
-        if ntheta == 0 {
-            return Err(DesignError::Invalid(
-                "the steady-state set is {0}: ker [A−I B] is trivial".into(),
-            ));
-        }
-        let m_x = mth.rows(0, nx).into_owned();
-        let m_u = mth.rows(nx, nu).into_owned();
-        let m_y = &cm * &m_x + &dmat * &m_u;
-        // Bounds in deviation coordinates.
-        let (ulo, uhi) = s.input_bounds();
-        let (xlo, xhi) = s.state_bounds();
-        let u_lo: Vec<f64> = (0..nu).map(|i| ulo[i] - u_eq[i]).collect();
-        let u_hi: Vec<f64> = (0..nu).map(|i| uhi[i] - u_eq[i]).collect();
-        let x_lo: Vec<f64> = (0..nx).map(|i| xlo[i] - x_eq[i]).collect();
-        let x_hi: Vec<f64> = (0..nx).map(|i| xhi[i] - x_eq[i]).collect();
-        for i in 0..nu {
-            if !(u_lo[i] < 0.0 && u_hi[i] > 0.0) {
-                return Err(DesignError::PointOutsideZ(format!(
-                    "u_eq[{i}] = {} not strictly inside [{}, {}]",
-                    u_eq[i], ulo[i], uhi[i]
-                )));
-            }
-        }
-        for i in 0..nx {
-            if !(x_lo[i] < 0.0 && x_hi[i] > 0.0) {
-                return Err(DesignError::PointOutsideZ(format!(
-                    "x_eq[{i}] = {} not strictly inside [{}, {}]",
-                    x_eq[i], xlo[i], xhi[i]
-                )));
-            }
-        }
-        let (rows_h, rows_rhs) = match &c.rows {
-            Some(g) => {
-                let m = g.h.len();
-                let h = DMatrix::from_fn(m, nx + nu, |i, j| g.h[i][j]);
-                let zeq: Vec<f64> = x_eq.iter().chain(u_eq.iter()).copied().collect();
-                let mut rhs = Vec::with_capacity(m);
-                for i in 0..m {
-                    let hz: f64 = (0..nx + nu).map(|j| h[(i, j)] * zeq[j]).sum();
-                    let v = g.rhs[i] - hz;
-                    if v.is_nan() || v <= 0.0 {
-                        return Err(DesignError::PointOutsideZ(format!(
-                            "general row {i} is not strictly satisfied at the linearisation point"
-                        )));
-                    }
-                    rhs.push(v);
-                }
-                (h, rhs)
-            }
-            None => (DMatrix::zeros(0, nx + nu), Vec::new()),
-        };
-        let (terminal, p_term) = match c.terminal {
-            Terminal::Equality => (
-                TerminalSet {
-                    kind: TerminalKind::Equality,
-                    g_x: DMatrix::identity(nx, nx),
-                    g_theta: -m_x.clone(),
-                    rhs: DVector::zeros(nx),
-                },
-                DMatrix::zeros(nx, nx),
-            ),
-            // Placeholder rows, replaced by Ω_tᵃ below once the design is complete.
-            Terminal::InvariantSet => (
-                TerminalSet {
-                    kind: TerminalKind::Polyhedron,
-                    g_x: DMatrix::zeros(0, nx),
-                    g_theta: DMatrix::zeros(0, ntheta),
-                    rhs: DVector::zeros(0),
-                },
-                p_lqr.clone(),
-            ),
-        };
-        let outs = c.avoidance_outputs(ny);
-        if outs.len() > 3 && (!c.avoidance.regions.is_empty() || c.avoidance.max_sensed > 0) {
-            return Err(DesignError::Invalid(
-                "avoidance regions act on at most 3 output components".into(),
-            ));
-        }
-        if outs.iter().any(|&o| o >= ny) {
-            return Err(DesignError::Invalid("avoidance.outputs index ≥ ny".into()));
-        }
+        let SteadyStateBasis { m_x, m_u, m_y } = steady_state_basis(&pm)?;
+        let ntheta = m_x.ncols();
+        let bounds = DeviationBounds::new(s, &x_eq, &u_eq)?;
+        let (rows_h, rows_rhs) = deviation_rows(c, &x_eq, &u_eq)?;
+        let (terminal, p_term) = terminal_rows(c.terminal, &m_x, &p_lqr);
+        check_avoidance_outputs(c, ny)?;
+        let Prediction {
+            a,
+            b,
+            c: cm,
+            d: dmat,
+            y_eq,
+        } = pm;
         let mut design = Design {
             nx,
-            nu,
+            nu: model.nu(),
             ny,
             ntheta,
             horizon: c.horizon,
@@ -615,10 +471,10 @@ impl Design {
             m_x,
             m_u,
             m_y,
-            u_lo,
-            u_hi,
-            x_lo,
-            x_hi,
+            u_lo: bounds.u_lo,
+            u_hi: bounds.u_hi,
+            x_lo: bounds.x_lo,
+            x_hi: bounds.x_hi,
             rows_h,
             rows_rhs,
             lambda: c.lambda,
@@ -630,6 +486,276 @@ impl Design {
         }
         Ok(design)
     }
+}
+
+/// The discrete prediction model at the linearisation point (see the module docs).
+struct Prediction {
+    a: DMatrix<f64>,
+    b: DMatrix<f64>,
+    c: DMatrix<f64>,
+    d: DMatrix<f64>,
+    /// y_eq = h(x_eq, u_eq).
+    y_eq: Vec<f64>,
+}
+
+fn check_horizon_and_ts(c: &ControllerConfig) -> Result<(), DesignError> {
+    if c.horizon == 0 {
+        return Err(DesignError::Invalid("horizon N must be ≥ 1".into()));
+    }
+    if !(c.ts.is_finite() && c.ts > 0.0) {
+        return Err(DesignError::Invalid(format!("Ts = {} must be > 0", c.ts)));
+    }
+    Ok(())
+}
+
+/// (x_eq, u_eq): the scenario's point or the model's equilibrium, checked to be an
+/// equilibrium (‖f(x_eq, u_eq)‖ ≤ 1e-8 relative; for a discrete model f − x).
+fn linearization_point(
+    model: &dyn Model,
+    c: &ControllerConfig,
+) -> Result<(Vec<f64>, Vec<f64>), DesignError> {
+    let (nx, nu) = (model.nx(), model.nu());
+    let (x_eq, u_eq) = match &c.linearization {
+        Some(lp) => (lp.x.clone(), lp.u.clone()),
+        None => model.equilibrium(),
+    };
+    if x_eq.len() != nx || u_eq.len() != nu {
+        return Err(DesignError::Invalid(
+            "linearisation point has wrong dimensions".into(),
+        ));
+    }
+    let mut f0 = vec![0.0; nx];
+    model.f(&x_eq, &u_eq, &mut f0);
+    if model.time_domain() == TimeDomain::Discrete {
+        for i in 0..nx {
+            f0[i] -= x_eq[i];
+        }
+    }
+    let fnorm = f0.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let xs = x_eq
+        .iter()
+        .chain(u_eq.iter())
+        .fold(1.0f64, |m, v| m.max(v.abs()));
+    if fnorm.is_nan() || fnorm > 1e-8 * xs {
+        return Err(DesignError::NotEquilibrium(fnorm));
+    }
+    Ok((x_eq, u_eq))
+}
+
+/// A, B (discretised unless the model is discrete), C, D and y_eq at (x_eq, u_eq);
+/// every entry must be finite.
+fn prediction_matrices(
+    model: &dyn Model,
+    x_eq: &[f64],
+    u_eq: &[f64],
+    c: &ControllerConfig,
+) -> Result<Prediction, DesignError> {
+    let (nx, nu, ny) = (model.nx(), model.nu(), model.ny());
+    let mut av = vec![0.0; nx * nx];
+    let mut bv = vec![0.0; nx * nu];
+    model.jacobians(x_eq, u_eq, &mut av, &mut bv);
+    let mut cv = vec![0.0; ny * nx];
+    let mut dv = vec![0.0; ny * nu];
+    model.output_jacobians(x_eq, u_eq, &mut cv, &mut dv);
+    let mut y_eq = vec![0.0; ny];
+    model.output(x_eq, u_eq, &mut y_eq);
+    let ac = dm(nx, nx, &av);
+    let bc = dm(nx, nu, &bv);
+    let (a, b) = if model.time_domain() == TimeDomain::Discrete {
+        (ac, bc)
+    } else {
+        discretize(&ac, &bc, c.ts, c.discretization)
+    };
+    let cm = dm(ny, nx, &cv);
+    let dmat = dm(ny, nu, &dv);
+    for (name, m) in [("A", &a), ("B", &b), ("C", &cm), ("D", &dmat)] {
+        if !m.iter().all(|v| v.is_finite()) {
+            return Err(DesignError::Invalid(format!(
+                "prediction matrix {name} is not finite"
+            )));
+        }
+    }
+    Ok(Prediction {
+        a,
+        b,
+        c: cm,
+        d: dmat,
+        y_eq,
+    })
+}
+
+/// The rank condition (6), controllability of (A, B) and, for the terminal
+/// equality, N-step controllability (Remark 1). Returns rank [A−I B; C D].
+fn check_structure(pm: &Prediction, c: &ControllerConfig) -> Result<usize, DesignError> {
+    let (nx, ny) = (pm.a.nrows(), pm.c.nrows());
+    let eye = DMatrix::<f64>::identity(nx, nx);
+    let rank6 = match common::scenario::rank_condition(&(&pm.a - &eye), &pm.b, &pm.c, &pm.d) {
+        Ok(()) => nx + ny,
+        Err(r) => {
+            return Err(DesignError::RankCondition {
+                rank: r,
+                needed: nx + ny,
+            });
+        }
+    };
+    let rc = krylov_rank(&pm.a, &pm.b, nx);
+    if rc < nx {
+        return Err(DesignError::Uncontrollable { rank: rc, nx });
+    }
+    if c.terminal == Terminal::Equality {
+        let rn = krylov_rank(&pm.a, &pm.b, c.horizon);
+        if rn < nx {
+            return Err(DesignError::NotNStepControllable {
+                rank: rn,
+                nx,
+                horizon: c.horizon,
+            });
+        }
+    }
+    Ok(rank6)
+}
+
+/// The steady-state parametrisation (x_a, u_a) = M_θ θ, y_a − y_eq = M_y θ.
+struct SteadyStateBasis {
+    m_x: DMatrix<f64>,
+    m_u: DMatrix<f64>,
+    m_y: DMatrix<f64>,
+}
+
+/// The orthonormal basis M_θ of ker [A−I B] split into its state and input rows
+/// M_x, M_u, and M_y = C M_x + D M_u. The steady-state set must not be {0}.
+fn steady_state_basis(pm: &Prediction) -> Result<SteadyStateBasis, DesignError> {
+    let (nx, nu) = (pm.b.nrows(), pm.b.ncols());
+    let eye = DMatrix::<f64>::identity(nx, nx);
+    let mut abm = DMatrix::zeros(nx, nx + nu);
+    abm.view_mut((0, 0), (nx, nx)).copy_from(&(&pm.a - &eye));
+    abm.view_mut((0, nx), (nx, nu)).copy_from(&pm.b);
+    let mth = null_space(&abm);
+    if mth.ncols() == 0 {
+        return Err(DesignError::Invalid(
+            "the steady-state set is {0}: ker [A−I B] is trivial".into(),
+        ));
+    }
+    let m_x = mth.rows(0, nx).into_owned();
+    let m_u = mth.rows(nx, nu).into_owned();
+    let m_y = &pm.c * &m_x + &pm.d * &m_u;
+    Ok(SteadyStateBasis { m_x, m_u, m_y })
+}
+
+/// Input and state bounds in deviation coordinates; the linearisation point must
+/// lie strictly inside them.
+struct DeviationBounds {
+    u_lo: Vec<f64>,
+    u_hi: Vec<f64>,
+    x_lo: Vec<f64>,
+    x_hi: Vec<f64>,
+}
+
+impl DeviationBounds {
+    fn new(s: &Scenario, x_eq: &[f64], u_eq: &[f64]) -> Result<Self, DesignError> {
+        let (nx, nu) = (x_eq.len(), u_eq.len());
+        let (ulo, uhi) = s.input_bounds();
+        let (xlo, xhi) = s.state_bounds();
+        let u_lo: Vec<f64> = (0..nu).map(|i| ulo[i] - u_eq[i]).collect();
+        let u_hi: Vec<f64> = (0..nu).map(|i| uhi[i] - u_eq[i]).collect();
+        let x_lo: Vec<f64> = (0..nx).map(|i| xlo[i] - x_eq[i]).collect();
+        let x_hi: Vec<f64> = (0..nx).map(|i| xhi[i] - x_eq[i]).collect();
+        for i in 0..nu {
+            if !(u_lo[i] < 0.0 && u_hi[i] > 0.0) {
+                return Err(DesignError::PointOutsideZ(format!(
+                    "u_eq[{i}] = {} not strictly inside [{}, {}]",
+                    u_eq[i], ulo[i], uhi[i]
+                )));
+            }
+        }
+        for i in 0..nx {
+            if !(x_lo[i] < 0.0 && x_hi[i] > 0.0) {
+                return Err(DesignError::PointOutsideZ(format!(
+                    "x_eq[{i}] = {} not strictly inside [{}, {}]",
+                    x_eq[i], xlo[i], xhi[i]
+                )));
+            }
+        }
+        Ok(DeviationBounds {
+            u_lo,
+            u_hi,
+            x_lo,
+            x_hi,
+        })
+    }
+}
+
+/// The general rows H [x; u] ≤ h as H [δx; δu] ≤ h − H [x_eq; u_eq]; every row must
+/// hold strictly at the linearisation point.
+fn deviation_rows(
+    c: &ControllerConfig,
+    x_eq: &[f64],
+    u_eq: &[f64],
+) -> Result<(DMatrix<f64>, Vec<f64>), DesignError> {
+    let nz = x_eq.len() + u_eq.len();
+    let Some(g) = &c.rows else {
+        return Ok((DMatrix::zeros(0, nz), Vec::new()));
+    };
+    let m = g.h.len();
+    let h = DMatrix::from_fn(m, nz, |i, j| g.h[i][j]);
+    let zeq: Vec<f64> = x_eq.iter().chain(u_eq.iter()).copied().collect();
+    let mut rhs = Vec::with_capacity(m);
+    for i in 0..m {
+        let hz: f64 = (0..nz).map(|j| h[(i, j)] * zeq[j]).sum();
+        let v = g.rhs[i] - hz;
+        if v.is_nan() || v <= 0.0 {
+            return Err(DesignError::PointOutsideZ(format!(
+                "general row {i} is not strictly satisfied at the linearisation point"
+            )));
+        }
+        rhs.push(v);
+    }
+    Ok((h, rhs))
+}
+
+/// The terminal rows and the terminal cost weight: x(N) = x_a with weight 0
+/// (Remark 1), or for the invariant set empty placeholder rows (replaced by Ω_tᵃ
+/// once the design is complete) with weight P.
+fn terminal_rows(
+    kind: Terminal,
+    m_x: &DMatrix<f64>,
+    p_lqr: &DMatrix<f64>,
+) -> (TerminalSet, DMatrix<f64>) {
+    let (nx, ntheta) = (m_x.nrows(), m_x.ncols());
+    match kind {
+        Terminal::Equality => (
+            TerminalSet {
+                kind: TerminalKind::Equality,
+                g_x: DMatrix::identity(nx, nx),
+                g_theta: -m_x.clone(),
+                rhs: DVector::zeros(nx),
+            },
+            DMatrix::zeros(nx, nx),
+        ),
+        Terminal::InvariantSet => (
+            TerminalSet {
+                kind: TerminalKind::Polyhedron,
+                g_x: DMatrix::zeros(0, nx),
+                g_theta: DMatrix::zeros(0, ntheta),
+                rhs: DVector::zeros(0),
+            },
+            p_lqr.clone(),
+        ),
+    }
+}
+
+/// Avoidance regions act on at most 3 output components, each an index < ny.
+fn check_avoidance_outputs(c: &ControllerConfig, ny: usize) -> Result<(), DesignError> {
+    let outs = c.avoidance_outputs(ny);
+    if outs.len() > 3 && (!c.avoidance.regions.is_empty() || c.avoidance.max_sensed > 0) {
+        return Err(DesignError::Invalid(
+            "avoidance regions act on at most 3 output components".into(),
+        ));
+    }
+    if outs.iter().any(|&o| o >= ny) {
+        return Err(DesignError::Invalid("avoidance.outputs index ≥ ny".into()));
+    }
+    Ok(())
 }
 
 /// Ω_tᵃ (Assumption 5c) as terminal rows G_x x(N) + G_θ θ ≤ g, from the cache

@@ -1,5 +1,6 @@
 //! The MPC step: warm start, sequential convex programming with a line search
-//! on V_N, deadline handling and fallbacks.
+//! on V_N (submodule `sqp`), deadline handling and fallbacks; the design report
+//! of `controller --check` ([`DesignReport`]).
 
 use std::time::{Duration, Instant};
 
@@ -12,26 +13,11 @@ use crate::problem::{CostParts, Plan, Problem};
 use crate::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
 use crate::qp::{StructuredOptions, StructuredQp};
 
-/// Margin by which every linearised avoidance row must be inactive at a QP
-/// solution for the one-QP optimality certificate of [`Controller::step`].
-///
-/// The certificate: let z* solve the QP built at the current plan (to its
-/// tolerance: status [`QpStatus::Solved`]), with every
-/// avoidance row strictly inactive at z* ([`Problem::penalty_inactive`]), the
-/// true penalty of eq. (15) zero at z* and no soft constraint violated. The
-/// QP's convexified penalty h̃ ≥ 0 is then identically zero near z*, so z*
-/// locally — hence, the QP being convex, globally — minimises the convex part
-/// V_c of V_N (stage, terminal, offset and exact-penalty terms, exact in the
-/// QP) over the convex feasible set. With the true penalty h ≥ 0 and h(z*) = 0,
-/// V_N(z) = V_c(z) + h(z) ≥ V_c(z*) = V_N(z*) for every feasible z: z* is a
-/// global minimiser (to the QP tolerance) and a confirming QP would return it.
-const CERT_MARGIN: f64 = 1e-6;
+mod report;
+mod sqp;
 
-/// Share of the SQP tolerance by which a QP must be able to lower V_N to be
-/// solved to the end ([`QpSolver::stop_at_value_bound`]): the bound is first
-/// order, and was measured to predict the decrease within 20 % (module docs of
-/// [`crate::qp::structured`]), so half the tolerance keeps the SQP's decision.
-const NO_DESCENT_SHARE: f64 = 0.5;
+pub use report::{DesignReport, check_scenario};
+use sqp::SqpRun;
 
 /// Status of one step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -109,70 +95,6 @@ pub struct StepOutcome {
     /// Wall-clock time spent inside the QP backend's `solve` (rest: linearisation,
     /// data update, line search, bookkeeping).
     pub qp_time: Duration,
-}
-
-/// Sizes and checks of a design, for `controller --check`.
-#[derive(Debug, Clone)]
-pub struct DesignReport {
-    /// nx, nu, ny.
-    pub dims: (usize, usize, usize),
-    /// Horizon N.
-    pub horizon: usize,
-    /// dim θ.
-    pub ntheta: usize,
-    /// rank [A−I B; C D].
-    pub rank6: usize,
-    /// Relative DARE residual.
-    pub dare_residual: f64,
-    /// Spectral radius of A + BK.
-    pub rho_closed_loop: f64,
-    /// LQR gain K, row-major nu×nx.
-    pub k: Vec<f64>,
-    /// QP variables.
-    pub n_var: usize,
-    /// Equality rows.
-    pub n_eq: usize,
-    /// Inequality rows.
-    pub n_ineq: usize,
-    /// nnz of P (upper).
-    pub nnz_p: usize,
-    /// nnz of A.
-    pub nnz_a: usize,
-    /// Avoidance slack variables per output point.
-    pub n_av: usize,
-}
-
-impl std::fmt::Display for DesignReport {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let (nx, nu, ny) = self.dims;
-        writeln!(
-            f,
-            "model: nx={nx} nu={nu} ny={ny}, N={}, dim θ={}",
-            self.horizon, self.ntheta
-        )?;
-        writeln!(
-            f,
-            "rank condition (6): rank [A−I B; C D] = {} = nx+ny  ok",
-            self.rank6
-        )?;
-        writeln!(f, "controllability: ok")?;
-        writeln!(
-            f,
-            "LQR: DARE relative residual {:.2e}, spectral radius of A+BK {:.6}",
-            self.dare_residual, self.rho_closed_loop
-        )?;
-        write!(
-            f,
-            "QP: {} variables, {} equality + {} inequality rows, nnz(P)={}, nnz(A)={}, {} avoidance slacks per point",
-            self.n_var, self.n_eq, self.n_ineq, self.nnz_p, self.nnz_a, self.n_av
-        )
-    }
-}
-
-/// Builds the design and the QP, and reports sizes and checks.
-pub fn check_scenario(s: &Scenario) -> Result<DesignReport, DesignError> {
-    let c = Controller::from_scenario(s)?;
-    Ok(c.report())
 }
 
 /// The tracking MPC controller. Owns the design and the solver workspace,
@@ -519,9 +441,20 @@ impl Controller {
         let deadline = t0 + budget;
         let reserve = (budget / 10).min(Duration::from_micros(300));
         let qp_deadline = deadline.checked_sub(reserve).unwrap_or(deadline);
+        let Some(v_cand) = self.prepare(x, sensed, target) else {
+            return self.safe_stop(t0);
+        };
+        let run = self.sqp(v_cand, qp_deadline);
+        self.write_outcome(&run, v_cand, t0)
+    }
+
+    /// Loads the state, target and sensed obstacles and builds the warm-start
+    /// candidate; returns its cost, or `None` when no finite plan exists (the
+    /// step then stops safely). A non-finite shifted plan is retried cold.
+    fn prepare(&mut self, x: &[f64], sensed: &[Obstacle], target: &[f64]) -> Option<CostParts> {
         let (nx, ny) = (self.nx(), self.ny());
         if x.len() != nx || target.len() != ny || !x.iter().chain(target).all(|v| v.is_finite()) {
-            return self.safe_stop(t0);
+            return None;
         }
         for i in 0..nx {
             self.dx0[i] = x[i] - self.pb.design.x_eq[i];
@@ -537,142 +470,17 @@ impl Controller {
             self.build_candidate();
             v_cand = self.pb.cost(&self.cand, &self.sensed);
         }
-        if !v_cand.total().is_finite() {
-            return self.safe_stop(t0);
-        }
-        self.cur.clone_from(&self.cand);
-        let mut v_cur = v_cand;
-        let mut sqp_iters = 0u32;
-        let mut qp_iters = 0u32;
-        let mut qp_converged = 0u32;
-        let mut refused = 0u32;
-        let mut improved = false;
-        let mut converged = false;
-        let mut last_qp = None;
-        let mut qp_time = Duration::ZERO;
-        // the last QP's solution became the current plan (a full step)
-        let mut full_step = false;
-        self.pb.set_x0(&self.dx0);
-        while sqp_iters < self.max_sqp {
-            let now = Instant::now();
-            if now >= qp_deadline || (sqp_iters > 0 && now + self.qp_est.mul_f64(1.1) > qp_deadline)
-            {
-                break;
-            }
-            self.pb.linearize(&self.cur, &self.sensed);
-            if self.solver.update(&self.pb.qp).is_err() {
-                break;
-            }
-            // The last QP (previous SQP iteration, or the previous step: at these sample
-            // times the unshifted point is close) is a good interior-point start.
-            self.solver.warm_start_next(sqp_iters > 0 || self.has_prev);
-            // A QP that cannot lower V_N by half the tolerance need not be solved:
-            // the current plan is then converged (the usual end of a confirming QP).
-            let v = v_cur.total();
-            self.solver.stop_at_value_bound(
-                v - NO_DESCENT_SHARE * self.decrease_tol(v),
-                sqp_iters > 0 && full_step,
-            );
-            let tq = Instant::now();
-            let res = self.solver.solve(Some(qp_deadline));
-            let dt = tq.elapsed();
-            qp_time += dt;
-            sqp_iters += 1;
-            qp_iters += res.iterations;
-            last_qp = Some(res.status);
-            if res.status == QpStatus::NoDescent {
-                qp_converged += 1;
-                converged = true;
-                break;
-            }
-            if res.status.converged() {
-                qp_converged += 1;
-                self.qp_est = if self.qp_est.is_zero() {
-                    dt
-                } else {
-                    self.qp_est.mul_f64(0.7) + dt.mul_f64(0.3)
-                };
-            }
-            if !res.status.has_iterate() {
-                break;
-            }
-            let z = self.solver.solution();
-            if !z.iter().all(|v| v.is_finite()) {
-                break;
-            }
-            self.pb.read_solution(z, &mut self.qpp);
-            self.qpp.x[..nx].copy_from_slice(&self.dx0);
-            clip_u(&self.pb.design, &mut self.qpp);
-            self.pb.simulate(&mut self.qpp);
-            // line search on V_N along cur → qp plan
-            let mut alpha = 1.0;
-            let mut accepted = None;
-            for _ in 0..8 {
-                blend(&self.cur, &self.qpp, alpha, &mut self.trial);
-                let v = self.pb.cost(&self.trial, &self.sensed);
-                // A QP cut short (deadline, iteration cap) hands on an unconverged
-                // iterate, whose plan may buy tracking with clearance: it is taken
-                // only if it does not raise the avoidance cost as well, so a step
-                // that ends at its budget never moves the plan deeper into the
-                // sensed regions (crate docs, "Unconverged QPs").
-                if v.total() < v_cur.total() {
-                    if res.status.converged() || v.avoid <= v_cur.avoid {
-                        accepted = Some(v);
-                        break;
-                    }
-                    refused += 1;
-                }
-                alpha *= 0.5;
-            }
-            match accepted {
-                Some(v) => {
-                    full_step = alpha == 1.0;
-                    let dec = v_cur.total() - v.total();
-                    std::mem::swap(&mut self.cur, &mut self.trial);
-                    let small = dec <= self.decrease_tol(v_cur.total());
-                    v_cur = v;
-                    improved = true;
-                    // The certificate needs the QP solved to its tolerance: an
-                    // `AlmostSolved` QP (stalled above it, at a merit up to 1e-5 of a
-                    // cost whose constant dwarfs V_N near a set point) was measured to
-                    // certify plans 3e-4 above the optimum.
-                    if alpha == 1.0
-                        && res.status.converged()
-                        && (small
-                            || (res.status == QpStatus::Solved
-                                && v.avoid == 0.0
-                                && !v.slack_active
-                                && self
-                                    .pb
-                                    .penalty_inactive(self.solver.solution(), CERT_MARGIN)))
-                    {
-                        converged = true;
-                        break;
-                    }
-                }
-                None => {
-                    if res.status.converged() {
-                        converged = true;
-                    }
-                    break;
-                }
-            }
-            if res.status == QpStatus::Deadline {
-                break;
-            }
-        }
-        let status = if qp_converged == 0 && !improved {
-            Status::DeadlineFallback
-        } else if converged {
-            Status::Optimal
-        } else {
-            Status::IterationLimit
-        };
-        // outcome
+        v_cand.total().is_finite().then_some(v_cand)
+    }
+
+    /// Makes the SQP loop's plan the warm start of the next step and fills the
+    /// outcome from it.
+    fn write_outcome(&mut self, run: &SqpRun, v_cand: CostParts, t0: Instant) -> &StepOutcome {
+        let status = run.status();
         std::mem::swap(&mut self.prev, &mut self.cur);
         self.has_prev = true;
         let d = &self.pb.design;
-        let (nu, nth) = (d.nu, d.ntheta);
+        let (nx, nu, ny, nth) = (d.nx, d.nu, d.ny, d.ntheta);
         for i in 0..nu {
             self.out.u[i] = d.u_eq[i] + self.prev.u[i].clamp(d.u_lo[i], d.u_hi[i]);
             self.out.u_a[i] = d.u_eq[i]
@@ -694,9 +502,10 @@ impl Controller {
             self.pb.full_output(&self.prev, k, &mut tmp[..ny.min(16)]);
             self.out.y_pred[a..b].copy_from_slice(&tmp[..ny.min(16)]);
         }
+        let v_cur = run.v_cur;
         self.out.status = status;
-        self.out.sqp_iters = sqp_iters;
-        self.out.qp_iters = qp_iters;
+        self.out.sqp_iters = run.sqp_iters;
+        self.out.qp_iters = run.qp_iters;
         self.out.cost = v_cur.total();
         self.out.cost_stage = v_cur.stage;
         self.out.cost_offset = v_cur.offset;
@@ -704,11 +513,11 @@ impl Controller {
         self.out.cost_soft = v_cur.soft;
         self.out.cost_candidate = v_cand.total();
         self.out.cost_candidate_avoid = v_cand.avoid;
-        self.out.refused_trials = refused;
+        self.out.refused_trials = run.refused;
         self.out.slack_active = v_cur.slack_active;
         self.out.n_regions = self.pb.n_regions(&self.sensed);
-        self.out.last_qp = last_qp;
-        self.out.qp_time = qp_time;
+        self.out.last_qp = run.last_qp;
+        self.out.qp_time = run.qp_time;
         self.out.solve_time = t0.elapsed();
         &self.out
     }
@@ -764,26 +573,6 @@ impl Controller {
         self.pb.simulate(&mut p);
         Some(p)
     }
-}
-
-fn clip_u(d: &Design, plan: &mut Plan) {
-    for k in 0..d.horizon {
-        for i in 0..d.nu {
-            let v = &mut plan.u[k * d.nu + i];
-            *v = v.clamp(d.u_lo[i], d.u_hi[i]);
-        }
-    }
-}
-
-fn blend(a: &Plan, b: &Plan, alpha: f64, out: &mut Plan) {
-    let f = |x: &[f64], y: &[f64], o: &mut [f64]| {
-        for i in 0..o.len() {
-            o[i] = x[i] + alpha * (y[i] - x[i]);
-        }
-    };
-    f(&a.x, &b.x, &mut out.x);
-    f(&a.u, &b.u, &mut out.u);
-    f(&a.theta, &b.theta, &mut out.theta);
 }
 
 /// Converts a sensed obstacle (validated) to a keep-out region with the margin.
