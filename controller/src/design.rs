@@ -74,7 +74,7 @@ pub enum DesignError {
     /// The discrete algebraic Riccati equation could not be solved.
     #[error("DARE failure: {0}")]
     Dare(String),
-    /// A feature that a later issue adds.
+    /// A requested feature that this build does not provide.
     #[error("not yet implemented: {0}")]
     NotImplemented(String),
     /// The QP could not be set up.
@@ -96,7 +96,7 @@ pub enum TerminalKind {
 
 /// Terminal constraint rows, pluggable: the terminal equality x(N) = x_a of
 /// Remark 1 is G_x = I, G_θ = −M_x, g = 0; the invariant set for tracking
-/// (issue 10) supplies its H-representation in (x, θ).
+/// ([`crate::invariant`]) supplies its H-representation in (x, θ).
 #[derive(Debug, Clone)]
 pub struct TerminalSet {
     /// Equality or inequality rows.

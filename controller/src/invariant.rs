@@ -35,7 +35,7 @@
 //! (Clarabel: dual infeasible) means "not redundant".
 //!
 //! Limits (`max_iterations`, `max_rows`) turn a slowly converging iteration
-//! (e.g. the quadrotor at Ts = 0.01, slowest mode 0.996 per step) into an error
+//! (a closed loop whose slowest mode is close to 1, e.g. at a short Ts) into an error
 //! that suggests the terminal equality or a coarser model; it never hangs.
 //!
 //! ## Cache

@@ -46,10 +46,8 @@
 //!   terminal row. For ρ above the dual norm of the multipliers the soft problem
 //!   has the same solution as the hard one; otherwise every step stays solvable
 //!   against a mismatched plant, and [`StepOutcome::slack_active`] reports it.
-//!   The multipliers of the terminal equality grow like 2κ‖y_a − y_t‖: on the
-//!   UAV map IPOPT's reach 7.1e5, so the default ρ is 1e6 (with 1e5 the
-//!   terminal equality was relaxed at every UAV step; with 1e6 the slacks are
-//!   active at 0.08 % of the steps of the 130 s run).
+//!   The multipliers of the terminal equality grow like 2κ‖y_a − y_t‖, so ρ
+//!   must exceed them; the default 1e6 does on the shipped maps.
 //!   The inputs and λZ_s are hard (always feasible).
 //!
 //! ## The solver: sequential convex programming (module [`control`])
@@ -81,13 +79,12 @@
 //!   Then the convexified penalty is zero near the plan, which therefore
 //!   minimises the convex part V_c of V_N over the convex feasible set, and
 //!   V_N ≥ V_c ≥ V_c(plan) = V_N(plan) everywhere (see `CERT_MARGIN` in
-//!   [`control`]). Away from obstacles this halves the QPs per step.
+//!   [`control`]). Away from obstacles a step then needs no confirming QP.
 //!   A QP whose iterate shows a lower bound on its optimal value at most
 //!   ½·`sqp_tol`·|V_N| below the current V_N (a corrected dual objective, see
 //!   [`qp::structured`]) stops there with [`qp::QpStatus::NoDescent`], and the loop
 //!   ends as converged without solving it: a QP that cannot lower V_N by the
-//!   SQP's own tolerance cannot change its decision, and the confirming QP
-//!   usually shows that at its warm start or after one iteration.
+//!   SQP's own tolerance cannot change its decision.
 //!
 //! * **Warm start** (Lemma 3 candidate): the previous plan shifted by one step,
 //!   u(N−1) = K(x(N) − x_a) + u_a, θ kept, states re-simulated from x̂. Cold:
@@ -108,11 +105,11 @@
 //!   the new data's primal and dual residuals at the old point (a QP that moved
 //!   far needs a wider neighbourhood of the central path). A QP that ends
 //!   unconverged hands on its best iterate, not its last.
-//!   Before that interior-point solve, the backend tries the last solution's
-//!   active set. It holds those rows as equalities, corrects the guess from the
-//!   signs, and accepts the result only by the interior-point method's own
-//!   convergence test: a QP whose active set did not change, as between most QPs
-//!   of a closed loop, is then solved exactly by one factorisation. That matrix
+//!   Before that interior-point solve, the backend starts from the last
+//!   solution's active set. It holds those rows as equalities, corrects the guess
+//!   from the signs, and accepts the result only by the interior-point method's
+//!   own convergence test: a QP whose active set did not change is then solved
+//!   exactly by one factorisation. That matrix
 //!   depends only on the data and the guess, so a start whose guess and data
 //!   (outside the guess's rows) are those of the previous solve's last
 //!   factorisation skips even that one.
@@ -142,8 +139,8 @@
 //!   plain V_N line search, the paper's trade-off. This bounds what a cut
 //!   solve can do, not what the candidate it falls back to does: a horizon too
 //!   long for the realtime budget, where the QPs do not fit while new obstacles
-//!   appear on the plan, can still end in a collision (README, "Measured
-//!   numbers").
+//!   appear on the plan, can still end in a collision (`docs/measurements.md`,
+//!   "Known limits").
 //! * **QP backend** behind [`qp::QpSolver`], variables ordered stage by stage
 //!   ([`qp::Layout`]): `structured` (default; a Riccati recursion over the
 //!   stage blocks with a block-tridiagonal-arrow LDLᵀ as its fallback,

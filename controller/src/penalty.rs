@@ -293,7 +293,7 @@ mod tests {
 
     /// The benches' placements from the UAV scenario's start: the pair sits
     /// ±1.5 m in z off the line of travel d, so its centres lie
-    /// √(a² + 2.25 ± 3a·d_z) from the start (a hand computation). At a = 2 m the
+    /// √(a² + 2.25 ± 3a·d_z) from the start. At a = 2 m the
     /// start is outside both spheres (2.046 m from the lower centre), at 1.5 m
     /// inside the lower one (1.718 m): 2 m is the closest placement in steps of
     /// 0.5 m with the start outside both (`benches/controller_step.rs`,

@@ -22,7 +22,7 @@
 //! asin(ρ/d) > γ, i.e. ρ > d·sin γ. At d = 4 m the default pattern therefore sees every object
 //! thicker than 2·4·sin 2° = **0.28 m**; a 1 m object (ρ = 0.5 m, cone half-angle 7.2°) is hit
 //! by many rays, the one nearest its centre at t ≤ d·cos γ − √(ρ² − d² sin² γ) ≈ 3.52 m, inside
-//! the 4 m range. The default in `common` is therefore kept.
+//! the 4 m range, so the default in `common` suffices at that range.
 
 use common::scenario::BeamPattern;
 use parry3d::math::Vector;

@@ -1,6 +1,6 @@
 //! `lidar-sim` — the obstacle sensor process.
 //!
-//! `lidar-sim --scenario FILE [--prefix P] [--out DIR] [--check]` (see `.notes/protocol.md`).
+//! `lidar-sim --scenario FILE [--prefix P] [--out DIR] [--check]` (protocol: `docs/plant-contract.md`).
 //! All logic lives in the library ([`lidar_sim::node::run`]).
 
 use std::path::PathBuf;

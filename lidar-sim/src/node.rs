@@ -1,4 +1,4 @@
-//! The lidar-sim process loop (see `.notes/protocol.md`).
+//! The lidar-sim process loop (protocol: `docs/plant-contract.md`).
 //!
 //! * Subscribes to `<prefix>/state`, publishes `<prefix>/obstacles` tagged with the sequence
 //!   number of the state it was sensed at.

@@ -1,7 +1,7 @@
 //! The lockstep process loop, written against a [`Link`] so that it runs both
 //! over iceoryx2 ([`crate::node`]) and in-process (tests, benches).
 //!
-//! Per protocol.md, for k = 0, 1, …:
+//! The protocol (`docs/plant-contract.md`, §4), for k = 0, 1, …:
 //! 1. publish state k (measured), `t_sim_ns = k·Ts`;
 //! 2. wait for an Input with `seq == k` (older seqs are ignored and counted as stale),
 //!    re-publishing state k every [`LockstepConfig::republish`] while waiting; the wait is

@@ -131,7 +131,7 @@ pub struct Args {
     /// Unrecorded back-to-back round trips before each case.
     #[arg(long, default_value_t = 500)]
     pub warmup: usize,
-    /// Smoke run: 2000 back-to-back, 0.4 s per paced case, ≤ 0.8 s per case (≈ 10 s in total).
+    /// Smoke run: 2000 back-to-back, 0.4 s per paced case, ≤ 0.8 s per case.
     #[arg(long)]
     pub quick: bool,
     /// Pin the ping process to this CPU.

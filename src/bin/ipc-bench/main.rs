@@ -43,7 +43,7 @@
 //! Every setting is a flag (`ipc-bench --help`); none is read from the environment
 //! (iceoryx2's own log level, `IOX2_LOG_LEVEL`, aside).
 //! A bad value is an error that names the flag and the value.
-//! `ipc-bench` (full sweep, ≈ 2 min), `ipc-bench --quick` (≈ 10 s smoke run),
+//! `ipc-bench` (full sweep), `ipc-bench --quick` (smoke run),
 //! `ipc-bench --ping-cpu 0 --pong-cpu 0 --fifo 20` (placement and priority).
 //!
 //! ## Modules

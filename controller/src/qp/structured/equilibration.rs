@@ -193,7 +193,7 @@ impl StructuredQp {
         } else {
             // D and E kept: only the cost scale c moved, which touches P's entries
             // alone (the regularisation and A_E at the same places are kept in
-            // `base_fix`), so the 0.5 MB constant matrix is not rebuilt.
+            // `base_fix`), so the constant matrix is not rebuilt.
             for ((&d, &f), &p) in self
                 .asm
                 .p_dest

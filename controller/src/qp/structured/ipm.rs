@@ -370,7 +370,7 @@ impl StructuredQp {
         for (a, t) in self.res.az.iter_mut().zip(&self.work.tm) {
             *a += alpha_p * t;
         }
-        // Crawling (CRAWL_STEPS steps in a row shorter than CRAWL_ALPHA, seen when
+        // Crawling (CRAWL_STEPS steps in a row shorter than CRAWL_ALPHA, as when
         // an L1 bound row and its slack's sign row are both nearly active):
         // re-centre the iterate once per solve, every s_i, λ_i ≥ √μ.
         if alpha < CRAWL_ALPHA {

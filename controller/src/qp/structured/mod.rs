@@ -10,10 +10,10 @@
 //!   LDLᵀ (`block_ldl`), both on a structure *detected* from the layout and
 //!   the patterns of P and A (`structure`, `kkt_map`).
 //! * **Warm solves** start from the last solve's end point (`start`) and
-//!   first try its active set (`active_set`), which most closed-loop QPs
-//!   keep: held as equalities, solved exactly by a multiplier iteration on the
-//!   same factorisation, accepted only by the interior-point method's own
-//!   convergence test.
+//!   first solve on its active set (`active_set`), which consecutive
+//!   closed-loop QPs tend to share: held as equalities, solved exactly by a
+//!   multiplier iteration on the same factorisation, accepted only by the
+//!   interior-point method's own convergence test.
 //! * **Updates** keep the equilibration while it still fits and rescale only
 //!   the entries that moved (`update`).
 //! * **Allocation**: every buffer is allocated in [`StructuredQp::new`];

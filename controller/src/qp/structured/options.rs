@@ -29,7 +29,7 @@ pub struct Formulation {
     /// Factorise by the Riccati elimination of the stage blocks when the
     /// structure allows it; `false` keeps the generic dense block LDLᵀ.
     pub riccati: bool,
-    /// Before a warm-started interior-point solve, try the last solution's
+    /// Before a warm-started interior-point solve, solve on the last solution's
     /// active set; `false` runs the interior-point method alone.
     pub active_set: bool,
     /// Let the active-set start begin from the previous solve's factorisation
