@@ -34,6 +34,21 @@ pub fn monotonic_ns() -> u64 {
         .saturating_add(ts.tv_nsec as u64)
 }
 
+/// The first (at most `N`) values of `v` in a zero-padded array, and how many
+/// were taken: the `dim` and the values of a fixed-capacity message.
+fn padded<const N: usize>(v: &[f64]) -> (u32, [f64; N]) {
+    let n = v.len().min(N);
+    let mut a = [0.0; N];
+    a[..n].copy_from_slice(&v[..n]);
+    (n as u32, a)
+}
+
+/// The valid part of a fixed-capacity array: its first `dim` entries, clamped to
+/// the capacity (never panics).
+fn valid<const N: usize>(a: &[f64; N], dim: u32) -> &[f64] {
+    &a[..(dim as usize).min(N)]
+}
+
 /// Why a message's `check` (e.g. [`State::check`]) rejected it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MessageError {
@@ -129,22 +144,20 @@ impl State {
 
     /// Builds a state message from a slice (truncated to the capacity).
     pub fn new(seq: u64, t_sim_ns: u64, x: &[f64]) -> Self {
-        let mut s = State {
+        let (dim, x) = padded(x);
+        State {
             seq,
             t_sim_ns,
             stamp_ns: 0,
-            dim: x.len().min(MAX_STATE) as u32,
+            dim,
             flags: 0,
-            x: [0.0; MAX_STATE],
-        };
-        let n = s.dim as usize;
-        s.x[..n].copy_from_slice(&x[..n]);
-        s
+            x,
+        }
     }
 
     /// The valid part of `x` (clamped to the capacity, never panics).
     pub fn values(&self) -> &[f64] {
-        &self.x[..(self.dim as usize).min(MAX_STATE)]
+        valid(&self.x, self.dim)
     }
 
     /// Checks the dimension against `nx` and that every value is finite.
@@ -215,23 +228,21 @@ pub struct Input {
 impl Input {
     /// Builds an input message from a slice (truncated to the capacity).
     pub fn new(seq: u64, u: &[f64], status: InputStatus) -> Self {
-        let mut m = Input {
+        let (dim, u) = padded(u);
+        Input {
             seq,
             state_stamp_ns: 0,
             stamp_ns: 0,
             solve_ns: 0,
-            dim: u.len().min(MAX_INPUT) as u32,
+            dim,
             status: status as u32,
-            u: [0.0; MAX_INPUT],
-        };
-        let n = m.dim as usize;
-        m.u[..n].copy_from_slice(&u[..n]);
-        m
+            u,
+        }
     }
 
     /// The valid part of `u`.
     pub fn values(&self) -> &[f64] {
-        &self.u[..(self.dim as usize).min(MAX_INPUT)]
+        valid(&self.u, self.dim)
     }
 
     /// Checks the dimension, the status code and that every value is finite.
@@ -466,20 +477,18 @@ pub struct SetPoint {
 impl SetPoint {
     /// Builds a set-point from a slice (truncated to the capacity).
     pub fn new(y: &[f64]) -> Self {
-        let mut m = SetPoint {
+        let (dim, y) = padded(y);
+        SetPoint {
             stamp_ns: 0,
-            dim: y.len().min(MAX_OUTPUT) as u32,
+            dim,
             reserved: 0,
-            y: [0.0; MAX_OUTPUT],
-        };
-        let n = m.dim as usize;
-        m.y[..n].copy_from_slice(&y[..n]);
-        m
+            y,
+        }
     }
 
     /// The valid part of `y`.
     pub fn values(&self) -> &[f64] {
-        &self.y[..(self.dim as usize).min(MAX_OUTPUT)]
+        valid(&self.y, self.dim)
     }
 
     /// Checks the dimension against `ny` and finiteness.

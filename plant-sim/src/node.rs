@@ -28,6 +28,7 @@ use common::topics::{
     InputTopic, Receiver, Sender, StateTopic, create_node, node_alive, node_name,
 };
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
 
 use crate::record::{EndReason, PlantSummary, TrajectoryWriter};
 use crate::run::{
@@ -117,12 +118,19 @@ impl Link for IpcLink<'_, '_, '_> {
     }
 }
 
-use iceoryx2::waitset::WaitSetRunResult;
-
 fn new_waitset() -> Result<WaitSet<ipc::Service>, RunError> {
     WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| RunError::Other(format!("create waitset: {e:?}")))
+}
+
+/// Attaches the input listener of `ports` to `ws`.
+fn attach_input<'w, 'p>(
+    ws: &'w WaitSet<ipc::Service>,
+    ports: &'p Ports,
+) -> Result<WaitSetGuard<'w, 'p, ipc::Service>, RunError> {
+    ws.attach_notification(ports.input.listener())
+        .map_err(|e| RunError::Other(format!("attach input listener: {e:?}")))
 }
 
 /// Lockstep over iceoryx2.
@@ -133,9 +141,7 @@ pub fn lockstep_ipc<W: Write>(
     cfg: &LockstepConfig,
 ) -> Result<LoopStats, RunError> {
     let ws = new_waitset()?;
-    let guard = ws
-        .attach_notification(ports.input.listener())
-        .map_err(|e| RunError::Other(format!("attach input listener: {e:?}")))?;
+    let guard = attach_input(&ws, ports)?;
     let mut link = IpcLink {
         ports,
         ws: &ws,
@@ -156,9 +162,7 @@ pub fn realtime_ipc<W: Write>(
     let mut stats = LoopStats::default();
     let mut buf = vec![0.0; sim.nx()];
     let ws = new_waitset()?;
-    let in_guard = ws
-        .attach_notification(ports.input.listener())
-        .map_err(|e| RunError::Other(format!("attach input listener: {e:?}")))?;
+    let in_guard = attach_input(&ws, ports)?;
     let mut link = IpcLink {
         ports,
         ws: &ws,
