@@ -1,7 +1,7 @@
 //! The lockstep process loop, written against a [`Link`] so that it runs both
 //! over iceoryx2 ([`crate::node`]) and in-process (tests, benches).
 //!
-//! Per protocol.md, for k = 0, 1, …:
+//! The protocol (`docs/plant-contract.md`, §4), for k = 0, 1, …:
 //! 1. publish state k (measured), `t_sim_ns = k·Ts`;
 //! 2. wait for an Input with `seq == k` (older seqs are ignored and counted as stale),
 //!    re-publishing state k every [`LockstepConfig::republish`] while waiting; the wait is
@@ -33,7 +33,10 @@ pub enum RunError {
     /// The simulator could not be built.
     #[error(transparent)]
     Sim(#[from] SimError),
-    /// Anything else (timer, waitset), with context.
+    /// The realtime timer could not be set up.
+    #[error("timer: {0}")]
+    Timer(#[from] common::rt::RtError),
+    /// Anything else (waitset), with context.
     #[error("{0}")]
     Other(String),
 }
