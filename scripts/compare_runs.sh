@@ -8,9 +8,10 @@
 # release binaries, and runs every scenario through that revision's own
 # scripts/supervise.sh. Then it compares trajectory.csv and controller.csv of
 # each scenario column by column: every column must be byte-identical except the
-# timing columns (solve_us, latency_us and any column ending in _us or _ns that
-# measures wall time). Exit 0 if all match, 1 if any differs, 2 on a usage or
-# build error. The default scenarios are the three reference runs.
+# timing columns (solve_us, latency_us, and any column named *_wall_us or
+# *_wall_ns). Exit 0 if all match, 1 if any differs, 2 on a usage or
+# build error. The default scenarios are the three reference runs. The checkouts
+# are removed when it ends; binaries and run folders stay under --work.
 set -uo pipefail
 
 here="$(cd "$(dirname "$0")/.." && pwd)"
@@ -23,7 +24,7 @@ while [ $# -gt 0 ]; do
     --scenarios) scenarios="$2"; shift 2 ;;
     --work) work="$2"; shift 2 ;;
     --dirs) dirs=("$2" "$3"); shift 3 ;;
-    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
     -*) echo "compare_runs: unknown option $1" >&2; exit 2 ;;
     *) revs+=("$1"); shift ;;
   esac
@@ -79,15 +80,24 @@ fi
 [ ${#revs[@]} -eq 2 ] || { echo "compare_runs: give two revisions (or --dirs A B); see --help" >&2; exit 2; }
 
 mkdir -p "$work"
+# The checkouts are removed on exit; the binaries and the run folders stay under $work.
+cleanup() {
+  local t
+  for t in "$work"/*/src; do
+    [ -d "$t" ] && git -C "$here" worktree remove --force "$t" >/dev/null 2>&1
+  done
+  git -C "$here" worktree prune >/dev/null 2>&1
+}
+trap cleanup EXIT
 # run_rev REV: check out, build and run every scenario into $work/<sha>/<scenario>.
 run_rev() {
   local rev="$1" sha tree target s name
   sha="$(git -C "$here" rev-parse --verify "$rev^{commit}")" || { echo "compare_runs: unknown revision $rev" >&2; return 2; }
   tree="$work/$sha/src"
   target="${CARGO_TARGET_DIR:-$work/target}"
-  if [ ! -d "$tree" ]; then
-    git -C "$here" worktree add --detach "$tree" "$sha" >/dev/null 2>&1 || { echo "compare_runs: checkout of $rev failed" >&2; return 2; }
-  fi
+  rm -rf "$tree"
+  git -C "$here" worktree prune >/dev/null 2>&1
+  git -C "$here" worktree add --detach "$tree" "$sha" >/dev/null 2>&1 || { echo "compare_runs: checkout of $rev failed" >&2; return 2; }
   echo "== $rev ($sha): build" >&2
   (cd "$tree" && CARGO_TARGET_DIR="$target" cargo build --release --workspace --bins -q) || { echo "compare_runs: build of $rev failed" >&2; return 2; }
   # Keep this revision's binaries: the shared target dir is rebuilt for the other one.
