@@ -24,7 +24,7 @@ while [ $# -gt 0 ]; do
     --scenarios) scenarios="$2"; shift 2 ;;
     --work) work="$2"; shift 2 ;;
     --dirs) dirs=("$2" "$3"); shift 3 ;;
-    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
     -*) echo "compare_runs: unknown option $1" >&2; exit 2 ;;
     *) revs+=("$1"); shift ;;
   esac
