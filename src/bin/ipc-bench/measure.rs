@@ -74,7 +74,7 @@ impl Samples {
 }
 
 /// Runs `warmup` unrecorded then `n` timed round trips of `pacing` on `link`,
-/// within the wall-clock `cap`; `seq` numbers the requests across the session.
+/// within the wall-clock `cap`; `seq` numbers the requests across the link's cases.
 pub fn measure(
     link: &mut dyn PingLink,
     pacing: Pacing,

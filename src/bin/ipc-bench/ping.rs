@@ -1,5 +1,5 @@
 //! The ping side: one link per transport, the spawned pong peer, and the
-//! session that runs every pacing of a transport × payload pair over one link.
+//! run that measures every pacing of a transport × payload pair over one link.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::UdpSocket;
@@ -90,7 +90,7 @@ fn iox_event_pair<P: Payload>(
         ws: &ws,
         msg: P::zero(),
     };
-    session(args, &mut link, peer, Transport::IoxEvent, payload, pacings)
+    measure_pacings(args, &mut link, peer, Transport::IoxEvent, payload, pacings)
 }
 
 /// The busy-polling iceoryx2 baseline.
@@ -334,11 +334,11 @@ pub fn run_pair(
             })
         }
     };
-    session(args, link.as_mut(), peer, transport, payload, pacings)
+    measure_pacings(args, link.as_mut(), peer, transport, payload, pacings)
 }
 
 /// Runs every pacing over a connected link, then stops the pong.
-fn session(
+fn measure_pacings(
     args: &Args,
     link: &mut dyn PingLink,
     peer: Peer,
