@@ -29,6 +29,7 @@ class State(ctypes.Structure):
         ("seq", ctypes.c_uint64),
         ("t_sim_ns", ctypes.c_uint64),
         ("stamp_ns", ctypes.c_uint64),
+        ("token", ctypes.c_uint64),
         ("dim", ctypes.c_uint32),
         ("flags", ctypes.c_uint32),
         ("x", ctypes.c_double * MAX_STATE),
@@ -45,6 +46,7 @@ class Input(ctypes.Structure):
         ("state_stamp_ns", ctypes.c_uint64),
         ("stamp_ns", ctypes.c_uint64),
         ("solve_ns", ctypes.c_uint64),
+        ("token", ctypes.c_uint64),
         ("dim", ctypes.c_uint32),
         ("status", ctypes.c_uint32),
         ("u", ctypes.c_double * MAX_INPUT),
@@ -74,6 +76,7 @@ class ObstacleSet(ctypes.Structure):
     _fields_ = [
         ("seq", ctypes.c_uint64),
         ("stamp_ns", ctypes.c_uint64),
+        ("token", ctypes.c_uint64),
         ("count", ctypes.c_uint32),
         ("overflow", ctypes.c_uint32),
         ("items", Obstacle * MAX_OBSTACLES),

@@ -7,7 +7,8 @@
 //! * [`topics`] — service names bound to their payload types, with the paired
 //!   event services used for wake-up, under a configurable prefix;
 //! * [`scenario`] — the typed, validated scenario file read by every process;
-//! * [`map`] — the obstacle map format.
+//! * [`map`] — the obstacle map format;
+//! * [`token`] — the run token that tells this run's messages from anyone else's.
 //!
 //! Besides the contract it holds two small utilities every process shares:
 //!
@@ -22,6 +23,7 @@ pub mod msg;
 pub mod rt;
 pub mod scenario;
 pub mod stats;
+pub mod token;
 pub mod topics;
 
 pub use map::Map;
@@ -29,6 +31,7 @@ pub use msg::{
     Input, InputStatus, Obstacle, ObstacleKind, ObstacleSet, SetPoint, State, Telemetry,
 };
 pub use scenario::{Scenario, ScenarioError};
+pub use token::{RUN_TOKEN_ENV, RunToken};
 
 #[cfg(test)]
 mod tests;

@@ -130,6 +130,8 @@ pub struct State {
     pub t_sim_ns: u64,
     /// `CLOCK_MONOTONIC` at send time, ns (see [`monotonic_ns`]).
     pub stamp_ns: u64,
+    /// The run token of the sending plant (see [`crate::token`]); 0 outside a supervised run.
+    pub token: u64,
     /// Number of valid entries in `x`.
     pub dim: u32,
     /// Bit flags: [`State::FLAG_FINAL`] marks the last state of a run.
@@ -149,6 +151,7 @@ impl State {
             seq,
             t_sim_ns,
             stamp_ns: 0,
+            token: 0,
             dim,
             flags: 0,
             x,
@@ -217,6 +220,8 @@ pub struct Input {
     pub stamp_ns: u64,
     /// Wall-clock time the solve took, ns.
     pub solve_ns: u64,
+    /// The run token of the sending controller (see [`crate::token`]).
+    pub token: u64,
     /// Number of valid entries in `u`.
     pub dim: u32,
     /// Raw [`InputStatus`].
@@ -234,6 +239,7 @@ impl Input {
             state_stamp_ns: 0,
             stamp_ns: 0,
             solve_ns: 0,
+            token: 0,
             dim,
             status: status as u32,
             u,
@@ -416,6 +422,8 @@ pub struct ObstacleSet {
     pub seq: u64,
     /// `CLOCK_MONOTONIC` at send time, ns.
     pub stamp_ns: u64,
+    /// The run token of the sending sensor (see [`crate::token`]).
+    pub token: u64,
     /// Number of valid entries in `items`.
     pub count: u32,
     /// Obstacles in view that did not fit (the nearest `MAX_OBSTACLES` are sent).
@@ -429,6 +437,7 @@ impl Default for ObstacleSet {
         ObstacleSet {
             seq: 0,
             stamp_ns: 0,
+            token: 0,
             count: 0,
             overflow: 0,
             items: [Obstacle::default(); MAX_OBSTACLES],

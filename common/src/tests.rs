@@ -101,11 +101,24 @@ macro_rules! layout {
 
 fn layouts() -> Vec<Layout> {
     vec![
-        layout!(State, "State", [seq, t_sim_ns, stamp_ns, dim, flags, x]),
+        layout!(
+            State,
+            "State",
+            [seq, t_sim_ns, stamp_ns, token, dim, flags, x]
+        ),
         layout!(
             Input,
             "Input",
-            [seq, state_stamp_ns, stamp_ns, solve_ns, dim, status, u]
+            [
+                seq,
+                state_stamp_ns,
+                stamp_ns,
+                solve_ns,
+                token,
+                dim,
+                status,
+                u
+            ]
         ),
         layout!(
             Obstacle,
@@ -115,7 +128,7 @@ fn layouts() -> Vec<Layout> {
         layout!(
             ObstacleSet,
             "ObstacleSet",
-            [seq, stamp_ns, count, overflow, items]
+            [seq, stamp_ns, token, count, overflow, items]
         ),
         layout!(SetPoint, "SetPoint", [stamp_ns, dim, reserved, y]),
         layout!(

@@ -1,0 +1,97 @@
+#![allow(dead_code)] // each fault test uses the ports it forges on
+//! The injector: a stray publisher on a run's prefix, as an outside tool (or an
+//! attacker of the same user) would be. It forges states, inputs, obstacle sets and
+//! set-points, and follows the run's real states to aim at the current step.
+
+use std::time::{Duration, Instant};
+
+use common::msg::{Input, InputStatus, ObstacleSet, SetPoint, State, monotonic_ns};
+use common::topics::{
+    InputTopic, ObstacleTopic, Receiver, Sender, SetPointTopic, StateTopic, create_node,
+};
+use iceoryx2::prelude::*;
+
+/// Publishers of every topic a run reads, plus a subscriber to its states.
+pub struct Injector {
+    _node: Node<ipc::Service>,
+    pub states: Receiver<StateTopic>,
+    pub state_tx: Sender<StateTopic>,
+    pub input_tx: Sender<InputTopic>,
+    pub obstacle_tx: Sender<ObstacleTopic>,
+    pub setpoint_tx: Sender<SetPointTopic>,
+}
+
+impl Injector {
+    /// Opens the ports under `prefix` (the run's own services, created if missing).
+    pub fn open(prefix: &str) -> Injector {
+        let node = create_node("injector").expect("injector node");
+        Injector {
+            states: Receiver::open(&node, prefix).expect("injector state subscriber"),
+            state_tx: Sender::open(&node, prefix).expect("injector state publisher"),
+            input_tx: Sender::open(&node, prefix).expect("injector input publisher"),
+            obstacle_tx: Sender::open(&node, prefix).expect("injector obstacle publisher"),
+            setpoint_tx: Sender::open(&node, prefix).expect("injector set-point publisher"),
+            _node: node,
+        }
+    }
+
+    /// Waits (at most `limit`) for the next real state published on the prefix.
+    pub fn next_state(&self, limit: Duration) -> Option<State> {
+        let t0 = Instant::now();
+        while t0.elapsed() < limit {
+            let _ = self
+                .states
+                .listener()
+                .timed_wait(|_| {}, Duration::from_millis(20));
+            if let Some(s) = self.states.latest().expect("receive state") {
+                return Some(s);
+            }
+        }
+        None
+    }
+
+    /// Waits until the run has published a state with `seq >= k`.
+    pub fn wait_seq(&self, k: u64, limit: Duration) -> Option<State> {
+        let t0 = Instant::now();
+        while t0.elapsed() < limit {
+            if let Some(s) = self.next_state(limit.saturating_sub(t0.elapsed()))
+                && s.seq >= k
+            {
+                return Some(s);
+            }
+        }
+        None
+    }
+
+    /// A forged state (token 0) with the given sequence number and values.
+    pub fn state(&self, seq: u64, t_sim_ns: u64, x: &[f64]) {
+        let mut s = State::new(seq, t_sim_ns, x);
+        s.stamp_ns = monotonic_ns();
+        self.state_tx.send(&s).expect("inject state");
+    }
+
+    /// A forged input answering `seq` (token 0), with a raw status code.
+    pub fn input(&self, seq: u64, u: &[f64], status: u32) {
+        let mut i = Input::new(seq, u, InputStatus::Optimal);
+        i.status = status;
+        i.stamp_ns = monotonic_ns();
+        self.input_tx.send(&i).expect("inject input");
+    }
+
+    /// A forged, empty (obstacle-free) but valid obstacle set for `seq` (token 0).
+    pub fn empty_obstacles(&self, seq: u64) {
+        let set = ObstacleSet {
+            seq,
+            stamp_ns: monotonic_ns(),
+            ..ObstacleSet::default()
+        };
+        self.obstacle_tx.send(&set).expect("inject obstacle set");
+    }
+
+    /// A set-point (set-points come from any tool by design).
+    pub fn setpoint(&self, y: &[f64]) {
+        let mut sp = SetPoint::new(y);
+        sp.stamp_ns = monotonic_ns();
+        self.setpoint_tx.send(&sp).expect("inject set-point");
+    }
+}
