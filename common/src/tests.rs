@@ -159,10 +159,10 @@ fn layouts() -> Vec<Layout> {
 #[test]
 fn wire_layout_pinned() {
     let pinned = [
-        ("State", "tmpc::State", 160, 8),
-        ("Input", "tmpc::Input", 104, 8),
+        ("State", "tmpc::State", 168, 8),
+        ("Input", "tmpc::Input", 112, 8),
         ("Obstacle", "tmpc::Obstacle", 136, 8),
-        ("ObstacleSet", "tmpc::ObstacleSet", 4376, 8),
+        ("ObstacleSet", "tmpc::ObstacleSet", 4384, 8),
         ("SetPoint", "tmpc::SetPoint", 80, 8),
         ("Telemetry", "tmpc::Telemetry", 208, 8),
     ];
