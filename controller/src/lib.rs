@@ -148,6 +148,7 @@
 //!   per solve) or
 //!   `clarabel` (the reference).
 
+pub mod check;
 pub mod control;
 pub mod design;
 pub mod invariant;

@@ -1,7 +1,8 @@
 //! `controller` process: command line and logging around [`controller::node`].
 //!
 //! ```text
-//! controller --scenario FILE [--prefix P] [--out DIR] [--check]   run the controller
+//! controller --scenario FILE [--prefix P] [--out DIR]             run the controller
+//! controller --scenario FILE --check [--json]                      validate, print the settings
 //! controller setpoint --prefix P --y 1.0 -0.25                     publish a new target
 //! controller cleanup                                               remove dead nodes' resources
 //! ```
@@ -11,7 +12,6 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use common::scenario::{RunMode, Scenario};
 use controller::node::{RealtimeOptions, RunOptions};
 use iceoryx2::prelude::{LogLevel, set_log_level_from_env_or};
 
@@ -54,6 +54,9 @@ struct RunArgs {
     /// Validate the scenario and the controller design, print the result and exit.
     #[arg(long)]
     check: bool,
+    /// With --check: print the resolved run settings as one JSON object instead.
+    #[arg(long, requires = "check")]
+    json: bool,
     /// Override the per-step solve budget, ms.
     #[arg(long)]
     budget_ms: Option<f64>,
@@ -84,16 +87,12 @@ fn init_logs(iox_default: LogLevel) {
     set_log_level_from_env_or(iox_default);
 }
 
-fn check(path: &Path) -> Result<()> {
-    let s = Scenario::load(path)?;
-    let report = controller::control::check_scenario(&s)?;
-    println!("OK {}", path.display());
-    let mode = match s.run.mode {
-        RunMode::Lockstep => "lockstep",
-        RunMode::Realtime => "realtime",
-    };
-    println!("run: mode={mode} ts={} s", s.controller.ts);
-    println!("{report}");
+fn check(path: &Path, json: bool) -> Result<()> {
+    if json {
+        println!("{}", controller::check::check_json(path)?);
+    } else {
+        print!("{}", controller::check::check(path)?.1);
+    }
     Ok(())
 }
 
@@ -125,7 +124,7 @@ fn main() -> ExitCode {
         Some(Cmd::Setpoint { prefix, y }) => controller::node::send_setpoint(prefix, y),
         Some(Cmd::Cleanup) => controller::node::cleanup(),
         None if cli.run.check => match &cli.run.scenario {
-            Some(p) => check(p),
+            Some(p) => check(p, cli.run.json),
             None => Err(anyhow::anyhow!("--check needs --scenario FILE")),
         },
         None => run(&cli.run),

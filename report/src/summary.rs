@@ -23,8 +23,8 @@ use crate::safety::Safety;
 pub struct ProcessStatus {
     /// Process name.
     pub name: String,
-    /// Exit code (128 + signal when killed).
-    pub code: i32,
+    /// Exit code (128 + signal when killed); null if the process never started.
+    pub code: Option<i32>,
 }
 
 /// The keys of `summary.json`.
@@ -223,8 +223,10 @@ pub fn summarize(s: &Scenario, out: &Path, procs: &[ProcessStatus]) -> Result<Su
     let solve: Vec<f64> = ctrl.iter().map(|c| c.solve_us).collect();
     let lat: Vec<f64> = traj.iter().filter_map(|r| r.latency_us).collect();
     for p in procs {
-        if p.code != 0 {
-            reasons.push(format!("process {} exited with code {}", p.name, p.code));
+        match p.code {
+            Some(0) => {}
+            Some(c) => reasons.push(format!("process {} exited with code {c}", p.name)),
+            None => reasons.push(format!("process {} never started", p.name)),
         }
     }
     if samples.is_empty() {

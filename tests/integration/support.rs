@@ -62,7 +62,7 @@ pub fn ensure_binaries() {
         dir.display()
     );
     let newest = newest_source();
-    let stale: Vec<&str> = ["controller", "plant-sim", "lidar-sim", "tmpc-report"]
+    let stale: Vec<&str> = ["controller", "plant-sim", "lidar-sim", "tmpc-report", "tmpc-supervise"]
         .into_iter()
         .filter(|b| {
             std::fs::metadata(dir.join(b))

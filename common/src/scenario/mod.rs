@@ -11,6 +11,8 @@
 //! * `[controller]` — [`ControllerConfig`]: Ts, N, weights, bounds, target, avoidance.
 //! * `[sensor]` (optional) — [`SensorConfig`]: map, range, mode, beams.
 //!
+//! [`RunSettings`] is what a supervisor reads of a scenario (`controller --check --json`).
+//!
 //! Units are SI throughout: seconds, metres, radians, newtons, kilograms.
 //!
 //! Each section's types live in their own submodule (`run`, `plant`, `controller`
@@ -26,6 +28,7 @@ mod controller;
 mod plant;
 mod run;
 mod sensor;
+mod settings;
 mod solver;
 mod validate;
 
@@ -39,6 +42,7 @@ pub use plant::{
 };
 pub use run::{RestartPolicy, RunConfig, RunMode};
 pub use sensor::{BeamPattern, SensorConfig, SensorMode, SensorNoise};
+pub use settings::RunSettings;
 pub use solver::{QpBackend, SolverConfig};
 pub use validate::{matrix_rank, rank_condition};
 

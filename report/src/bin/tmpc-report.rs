@@ -27,7 +27,7 @@ struct Args {
     /// Output dir of the run (holds trajectory.csv, controller.csv, ...).
     #[arg(long)]
     out: PathBuf,
-    /// Process exit statuses as NAME=CODE (repeatable).
+    /// Process exit statuses as NAME=CODE or NAME=never_started (repeatable).
     #[arg(long = "process", value_parser = parse_proc)]
     processes: Vec<ProcessStatus>,
     /// Skip the pictures.
@@ -39,9 +39,10 @@ fn parse_proc(s: &str) -> Result<ProcessStatus, String> {
     let (name, code) = s
         .split_once('=')
         .ok_or_else(|| format!("expected NAME=CODE, got `{s}`"))?;
-    let code = code
-        .parse()
-        .map_err(|_| format!("bad exit code in `{s}`"))?;
+    let code = match code {
+        "never_started" => None,
+        c => Some(c.parse().map_err(|_| format!("bad exit code in `{s}`"))?),
+    };
     Ok(ProcessStatus {
         name: name.to_string(),
         code,
