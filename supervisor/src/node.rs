@@ -220,7 +220,9 @@ impl Run {
         match spawn::run_bounded(&argv, &self.env, &log, false, CLEANUP_LIMIT) {
             Ok(Bounded::Exited(_)) => {}
             Ok(Bounded::TimedOut) => self.con.error("controller cleanup hung; stopped"),
-            Err(e) => self.con.error(&format!("cannot run controller cleanup: {e}")),
+            Err(e) => self
+                .con
+                .error(&format!("cannot run controller cleanup: {e}")),
         }
     }
 
@@ -393,8 +395,7 @@ impl Run {
                     self.ready_watch.retain(|q| *q != p);
                 }
             }
-            if self.table.plant_done() || self.stop_at.is_some_and(|t| t.elapsed() > STOP_GRACE)
-            {
+            if self.table.plant_done() || self.stop_at.is_some_and(|t| t.elapsed() > STOP_GRACE) {
                 break;
             }
             if let Ok(line) = std::fs::read_to_string(&progress) {
@@ -468,7 +469,8 @@ impl Run {
                 false
             }
             Err(e) => {
-                self.con.error(&format!("FAILED: cannot run tmpc-report: {e}"));
+                self.con
+                    .error(&format!("FAILED: cannot run tmpc-report: {e}"));
                 false
             }
         }

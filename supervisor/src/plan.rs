@@ -201,7 +201,11 @@ pub fn plan(s: &RunSettings, o: &Options, k: &Knobs, fifo_permitted: bool) -> Pl
     let mut cwd = None;
     match s.plant_command.as_deref() {
         Some([prog, rest @ ..]) => {
-            notes.push(format!("custom plant: {prog} {}", rest.join(" ")).trim_end().to_string());
+            notes.push(
+                format!("custom plant: {prog} {}", rest.join(" "))
+                    .trim_end()
+                    .to_string(),
+            );
             // A relative program with a slash names a file in the scenario's folder.
             let p = Path::new(prog);
             if p.is_relative() && prog.contains('/') {
@@ -298,7 +302,10 @@ mod tests {
     fn realtime_wraps_and_knobs_override() {
         let s = settings(RunMode::Realtime, true, None);
         let p = plan(&s, &opts(), &knobs(&[]), true);
-        assert_eq!(argv(&p, Proc::Plant)[..4], ["chrt", "-f", "30", "/b/plant-sim"]);
+        assert_eq!(
+            argv(&p, Proc::Plant)[..4],
+            ["chrt", "-f", "30", "/b/plant-sim"]
+        );
         assert_eq!(argv(&p, Proc::LidarSim)[..3], ["nice", "-n", "10"]);
         assert_eq!(argv(&p, Proc::Controller)[7..], ["--fifo", "20"]);
         let p = plan(&s, &opts(), &knobs(&[("CONTROLLER_ARGS", "")]), false);
@@ -314,7 +321,10 @@ mod tests {
             &knobs(&[("CONTROLLER_ARGS", "--cpu 0  --mlockall")]),
             true,
         );
-        assert_eq!(argv(&p, Proc::Controller)[7..], ["--cpu", "0", "--mlockall"]);
+        assert_eq!(
+            argv(&p, Proc::Controller)[7..],
+            ["--cpu", "0", "--mlockall"]
+        );
         assert!(p.spec(Proc::LidarSim).is_none());
     }
 
@@ -329,7 +339,10 @@ mod tests {
         let mut want = vec!["python3", "plant.py", "--drag", "0.3"];
         want.extend(COMMON);
         assert_eq!(argv(&p, Proc::Plant), want);
-        assert_eq!(p.spec(Proc::Plant).unwrap().cwd.as_deref(), Some(Path::new("/sc")));
+        assert_eq!(
+            p.spec(Proc::Plant).unwrap().cwd.as_deref(),
+            Some(Path::new("/sc"))
+        );
         assert!(p.notes[0].contains("custom plant: python3 plant.py"));
         let s = settings(RunMode::Lockstep, false, Some(&["./bin/plant"]));
         let p = plan(&s, &opts(), &knobs(&[]), true);
@@ -353,7 +366,10 @@ mod tests {
     #[test]
     fn defaults_follow_the_scenario_name() {
         let sc = Path::new("/r/scenarios/ball_plate_t1.toml");
-        assert_eq!(default_out(Path::new("/r"), sc), Path::new("/r/runs/ball_plate_t1"));
+        assert_eq!(
+            default_out(Path::new("/r"), sc),
+            Path::new("/r/runs/ball_plate_t1")
+        );
         assert_eq!(default_prefix(sc, 42), "tmpc/ball_plate_t1/42");
         assert_eq!(
             default_scenario(Path::new("/r")),

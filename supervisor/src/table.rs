@@ -209,12 +209,12 @@ impl Table {
             let name = e.proc.name();
             match e.state {
                 State::Exited(0) => {}
-                State::Exited(c) => {
-                    lines.push(format!("FAILED: {name} exited with {c} (log: {out}/{name}.log)"))
-                }
-                State::NeverStarted | State::Pending => {
-                    lines.push(format!("FAILED: {name} never started (log: {out}/{name}.log)"))
-                }
+                State::Exited(c) => lines.push(format!(
+                    "FAILED: {name} exited with {c} (log: {out}/{name}.log)"
+                )),
+                State::NeverStarted | State::Pending => lines.push(format!(
+                    "FAILED: {name} never started (log: {out}/{name}.log)"
+                )),
                 State::Running => lines.push(format!("FAILED: {name} still running")),
             }
         }
@@ -330,7 +330,12 @@ mod tests {
         assert_eq!(t.exited(Proc::Plant, 143, true), Decision::None);
         assert_eq!(
             args(&t),
-            ["controller#1=137", "controller#2=1", "controller=9", "plant=143"]
+            [
+                "controller#1=137",
+                "controller#2=1",
+                "controller=9",
+                "plant=143"
+            ]
         );
         let lines = t.failure_lines("o").join("\n");
         assert!(lines.contains("controller#1=137 controller#2=1"), "{lines}");
@@ -340,7 +345,10 @@ mod tests {
     fn a_restarted_process_that_then_succeeds_still_fails_the_run() {
         let mut t = Table::new(false, RestartPolicy::OnFailure, 1);
         t.started(Proc::Plant);
-        assert_eq!(t.exited(Proc::Plant, 137, false), Decision::Restart { n: 1 });
+        assert_eq!(
+            t.exited(Proc::Plant, 137, false),
+            Decision::Restart { n: 1 }
+        );
         t.started(Proc::Plant);
         assert!(!t.plant_done());
         t.exited(Proc::Plant, 0, false);
@@ -360,10 +368,7 @@ mod tests {
 
     #[test]
     fn failed_names_keep_the_extension() {
-        assert_eq!(
-            failed_name("trajectory.csv", 1),
-            "trajectory.failed1.csv"
-        );
+        assert_eq!(failed_name("trajectory.csv", 1), "trajectory.failed1.csv");
         assert_eq!(
             failed_name("controller_summary.json", 2),
             "controller_summary.failed2.json"

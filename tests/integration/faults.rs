@@ -7,57 +7,9 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::support::{
-    Guarded, bin_dir, ensure_binaries, read_json, repo, scenario_copy, supervise, temp_out, unique,
-    wait_limited,
+    Guarded, bin_dir, ensure_binaries, find_pid, kill9, read_json, repo, rows, scenario_copy,
+    supervise, temp_out, unique, wait_limited, wait_rows,
 };
-
-/// Pid of the process whose executable is `exe` and whose arguments contain `prefix`.
-fn find_pid(exe: &str, prefix: &str) -> Option<u32> {
-    for e in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
-            continue;
-        };
-        let args: Vec<String> = cmd
-            .split(|b| *b == 0)
-            .map(|a| String::from_utf8_lossy(a).into_owned())
-            .collect();
-        if args
-            .first()
-            .is_some_and(|a| a.ends_with(&format!("/{exe}")))
-            && args.iter().any(|a| a == prefix)
-        {
-            return Some(pid);
-        }
-    }
-    None
-}
-
-fn kill9(pid: u32) {
-    let st = Command::new("kill")
-        .args(["-9", &pid.to_string()])
-        .status()
-        .expect("kill");
-    assert!(st.success());
-}
-
-fn rows(path: &Path) -> usize {
-    std::fs::read_to_string(path).map_or(0, |t| t.lines().count().saturating_sub(1))
-}
-
-fn wait_rows(path: &Path, n: usize, limit: Duration) {
-    let t0 = Instant::now();
-    while rows(path) < n {
-        assert!(
-            t0.elapsed() < limit,
-            "{} never reached {n} rows",
-            path.display()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
 
 /// Rows of controller.csv as (seq, status).
 fn statuses(path: &Path) -> Vec<(u64, String)> {

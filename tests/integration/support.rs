@@ -62,14 +62,20 @@ pub fn ensure_binaries() {
         dir.display()
     );
     let newest = newest_source();
-    let stale: Vec<&str> = ["controller", "plant-sim", "lidar-sim", "tmpc-report", "tmpc-supervise"]
-        .into_iter()
-        .filter(|b| {
-            std::fs::metadata(dir.join(b))
-                .and_then(|m| m.modified())
-                .map_or(true, |t| t < newest)
-        })
-        .collect();
+    let stale: Vec<&str> = [
+        "controller",
+        "plant-sim",
+        "lidar-sim",
+        "tmpc-report",
+        "tmpc-supervise",
+    ]
+    .into_iter()
+    .filter(|b| {
+        std::fs::metadata(dir.join(b))
+            .and_then(|m| m.modified())
+            .map_or(true, |t| t < newest)
+    })
+    .collect();
     if !stale.is_empty() {
         eprintln!("building release binaries (missing or stale: {stale:?})");
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
@@ -177,22 +183,79 @@ impl Drop for Guarded {
     }
 }
 
-pub fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Guarded {
-    let child = Command::new("bash")
-        .arg(repo().join("scripts/supervise.sh"))
+/// `scripts/supervise.sh SCENARIO --out OUT --prefix P --no-build [--quiet]` on this
+/// build's binaries, its stdout and stderr discarded.
+pub fn supervise_command(scenario: &Path, out: &Path, prefix: &str, quiet: bool) -> Command {
+    let mut cmd = Command::new("bash");
+    cmd.arg(repo().join("scripts/supervise.sh"))
         .arg(scenario)
-        .args([
-            "--out",
-            &out.display().to_string(),
-            "--prefix",
-            prefix,
-            "--no-build",
-            "--quiet",
-        ])
+        .arg("--out")
+        .arg(out)
+        .args(["--prefix", prefix, "--no-build"])
         .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start supervisor");
-    Guarded(child)
+        .stderr(Stdio::null());
+    if quiet {
+        cmd.arg("--quiet");
+    }
+    cmd
+}
+
+pub fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Guarded {
+    Guarded(
+        supervise_command(scenario, out, prefix, true)
+            .spawn()
+            .expect("start supervisor"),
+    )
+}
+
+/// Pid of the process whose executable is `exe` and whose arguments contain `prefix`.
+pub fn find_pid(exe: &str, prefix: &str) -> Option<u32> {
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmd
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        if args
+            .first()
+            .is_some_and(|a| a.ends_with(&format!("/{exe}")))
+            && args.iter().any(|a| a == prefix)
+        {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+/// `kill -9 PID`; it must succeed.
+pub fn kill9(pid: u32) {
+    let st = Command::new("kill")
+        .args(["-9", &pid.to_string()])
+        .status()
+        .expect("kill");
+    assert!(st.success());
+}
+
+/// Data rows of a CSV file (0 while it does not exist).
+pub fn rows(path: &Path) -> usize {
+    std::fs::read_to_string(path).map_or(0, |t| t.lines().count().saturating_sub(1))
+}
+
+/// Waits until `path` has at least `n` data rows.
+pub fn wait_rows(path: &Path, n: usize, limit: Duration) {
+    let t0 = Instant::now();
+    while rows(path) < n {
+        assert!(
+            t0.elapsed() < limit,
+            "{} never reached {n} rows",
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
