@@ -18,10 +18,10 @@ use clap::Parser;
 struct Cli {
     /// Scenario file [default: ROOT/scenarios/uav_cluttered.toml].
     scenario: Option<PathBuf>,
-    /// Output dir [default: ROOT/runs/<scenario name>].
+    /// Output dir [default: ROOT/runs/NAME, NAME the scenario file's stem].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// iceoryx2 service prefix [default: tmpc/<scenario name>/<pid>].
+    /// iceoryx2 service prefix [default: tmpc/NAME/PID].
     #[arg(long)]
     prefix: Option<String>,
     /// No progress line and no informational messages.

@@ -2,7 +2,7 @@
 //! waits, the supervision loop (progress, restarts, stop requests), the stop of the
 //! others when the plant is done, and the report.
 //!
-//! Every exit path after the children started goes through [`Run::finish`]: all
+//! Every exit path after the children started goes through one finish step: all
 //! children reaped (TERM, then KILL), `controller cleanup`, no `.ready-*` left, the
 //! report written. A SIGKILL of the supervisor itself is covered by the children's
 //! parent-death signal ([`crate::spawn`]).
