@@ -27,7 +27,7 @@ for a in "$@"; do
   case "$a" in
     --no-build) build=0 ;;
     --quiet) quiet=1 ;;
-    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,20p' "$0"; exit 0 ;;
   esac
 done
 bin="${CARGO_TARGET_DIR:-$here/target}/release"
