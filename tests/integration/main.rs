@@ -5,5 +5,6 @@ mod faults;
 mod inject;
 mod ipc_bench;
 mod python_plant;
+mod supervisor;
 mod support;
 mod system;
