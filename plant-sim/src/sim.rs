@@ -29,7 +29,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use common::scenario::{FailsafeKind, ModelKind};
 use models::{Model, ModelError, build_model};
+
+use crate::failsafe::{FailsafeLaw, HoldPoint, QuadrotorHold};
 
 /// Bit flags of an applied input (the `flags` column of `trajectory.csv`).
 pub mod flags {
@@ -88,8 +91,11 @@ pub struct SimSettings {
     pub u_min: Vec<f64>,
     /// Actuator upper limits (nu).
     pub u_max: Vec<f64>,
-    /// Input held before the first input arrives and after [`MISSES_BEFORE_SAFE`] misses (nu).
+    /// Input held before the first input arrives, and after [`MISSES_BEFORE_SAFE`] misses
+    /// under [`FailsafeLaw::Constant`] (nu).
     pub safe_input: Vec<f64>,
+    /// What the plant applies after [`MISSES_BEFORE_SAFE`] misses.
+    pub failsafe: FailsafeLaw,
 }
 
 impl SimSettings {
@@ -108,6 +114,13 @@ impl SimSettings {
             u_min,
             u_max,
             safe_input: p.safe_input(),
+            failsafe: match (p.failsafe(), p.model) {
+                (FailsafeKind::Hold, ModelKind::Quadrotor) => {
+                    FailsafeLaw::QuadrotorHold(QuadrotorHold::new(p.quadrotor))
+                }
+                // Validation allows `hold` only for the quadrotor.
+                _ => FailsafeLaw::Constant,
+            },
         }
     }
 }
@@ -152,6 +165,9 @@ pub struct Simulator {
     u_min: Vec<f64>,
     u_max: Vec<f64>,
     safe: Vec<f64>,
+    failsafe: FailsafeLaw,
+    /// Where the hold engaged (`None` while the controller is in charge).
+    hold_point: Option<HoldPoint>,
     process_std: Vec<f64>,
     measurement_std: Vec<f64>,
     process_on: bool,
@@ -196,6 +212,11 @@ impl Simulator {
         if let Some(i) = s.x0.iter().position(|v| !v.is_finite()) {
             return Err(SimError::Settings(format!("x0[{i}] is not finite")));
         }
+        if matches!(s.failsafe, FailsafeLaw::QuadrotorHold(_)) && (nx, nu) != (12, 4) {
+            return Err(SimError::Settings(format!(
+                "failsafe = \"hold\" is the quadrotor's law (nx = 12, nu = 4), not for nx = {nx}, nu = {nu}"
+            )));
+        }
         model.set_disturbance(&s.wind)?;
         let process_std = expand(&s.process_std, nx, "process_std")?;
         let measurement_std = expand(&s.measurement_std, nx, "measurement_std")?;
@@ -220,6 +241,8 @@ impl Simulator {
             u_min: s.u_min.clone(),
             u_max: s.u_max.clone(),
             safe,
+            failsafe: s.failsafe,
+            hold_point: None,
             process_on: process_std.iter().any(|v| *v > 0.0),
             measurement_on: measurement_std.iter().any(|v| *v > 0.0),
             process_std,
@@ -304,6 +327,7 @@ impl Simulator {
             return self.reject();
         }
         self.consecutive_misses = 0;
+        self.hold_point = None;
         let mut saturated = false;
         for i in 0..u.len() {
             let c = u[i].clamp(self.u_min[i], self.u_max[i]);
@@ -328,19 +352,38 @@ impl Simulator {
         flags::REJECTED
     }
 
-    /// Records that no answering input arrived: holds the last good input, or
-    /// the safe input after [`MISSES_BEFORE_SAFE`] consecutive misses. Returns its [`flags`].
+    /// Records that no answering input arrived: holds the last good input, or applies
+    /// the failsafe after [`MISSES_BEFORE_SAFE`] consecutive misses. Returns its [`flags`].
     pub fn miss(&mut self) -> u32 {
         self.counters.misses += 1;
         self.consecutive_misses = self.consecutive_misses.saturating_add(1);
         if self.consecutive_misses >= MISSES_BEFORE_SAFE {
             self.counters.safe_holds += 1;
-            self.u.copy_from_slice(&self.safe);
+            self.apply_failsafe();
             flags::MISSED | flags::SAFE
         } else {
             self.u.copy_from_slice(&self.last_good);
             flags::MISSED
         }
+    }
+
+    /// The failsafe input for the current state: the safe input, or the hold law about
+    /// the point where the hold engaged (the current state, the first time).
+    fn apply_failsafe(&mut self) {
+        match &self.failsafe {
+            FailsafeLaw::Constant => self.u.copy_from_slice(&self.safe),
+            FailsafeLaw::QuadrotorHold(h) => {
+                let at = *self
+                    .hold_point
+                    .get_or_insert_with(|| HoldPoint::of(&self.x));
+                h.input(&self.x, &at, &mut self.u);
+            }
+        }
+    }
+
+    /// Where the hold law engaged, while it is in charge.
+    pub fn hold_point(&self) -> Option<HoldPoint> {
+        self.hold_point
     }
 
     /// Holds the safe input for the next sample without counting a miss (start-up, shutdown).

@@ -35,7 +35,8 @@ pub use controller::{
     Terminal, Weight,
 };
 pub use plant::{
-    BallPlateParams, LinearParams, ModelKind, NoiseConfig, PlantConfig, QuadrotorParams, TimeDomain,
+    BallPlateParams, FailsafeKind, LinearParams, ModelKind, NoiseConfig, PlantConfig,
+    QuadrotorParams, TimeDomain,
 };
 pub use run::{RestartPolicy, RunConfig, RunMode};
 pub use sensor::{BeamPattern, SensorConfig, SensorMode, SensorNoise};

@@ -132,6 +132,18 @@ pub struct NoiseConfig {
     pub wind: Vec<f64>,
 }
 
+/// `plant.failsafe`: what the plant applies once the controller is presumed gone
+/// (3 consecutive missed inputs, or the controller's node reported dead).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailsafeKind {
+    /// A stabilising law of the plant's own about the state where the failsafe engaged
+    /// (quadrotor only: a position/attitude hold that brings the vehicle to rest).
+    Hold,
+    /// Hold `plant.safe_input` open-loop.
+    Constant,
+}
+
 /// `[plant]`.
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -158,6 +170,9 @@ pub struct PlantConfig {
     /// Input held when the controller is gone (nu). Default zero, or hover thrust for the quadrotor.
     #[serde(default)]
     pub safe_input: Option<Vec<f64>>,
+    /// Failsafe once the controller is gone. Default `hold` for the quadrotor, `constant` otherwise.
+    #[serde(default)]
+    pub failsafe: Option<FailsafeKind>,
     /// Custom plant process to launch instead of plant-sim (argv), e.g. `["python3", "plant.py"]`.
     #[serde(default)]
     pub command: Option<Vec<String>>,
@@ -199,6 +214,15 @@ impl PlantConfig {
                 )
             }
         }
+    }
+
+    /// The failsafe in effect: the configured one, or the model's default
+    /// (`hold` for the quadrotor, the only model with a hold law; `constant` otherwise).
+    pub fn failsafe(&self) -> FailsafeKind {
+        self.failsafe.unwrap_or(match self.model {
+            ModelKind::Quadrotor => FailsafeKind::Hold,
+            _ => FailsafeKind::Constant,
+        })
     }
 
     /// The input the plant holds when no controller answers.

@@ -4,8 +4,8 @@
 use serde::Serialize;
 
 use super::{
-    ControllerConfig, ModelKind, PlantConfig, Region, RunMode, Scenario, ScenarioError,
-    SolverConfig, TimeDomain, Weight,
+    ControllerConfig, FailsafeKind, ModelKind, PlantConfig, Region, RunMode, Scenario,
+    ScenarioError, SolverConfig, TimeDomain, Weight,
 };
 use crate::map::Map;
 use crate::msg::{MAX_INPUT, MAX_OBSTACLES, MAX_OUTPUT, MAX_STATE};
@@ -255,6 +255,13 @@ impl Scenario {
         if let Some(u) = &p.safe_input {
             check_len("plant.safe_input", u, nu)?;
             check_finite_vec("plant.safe_input", u)?;
+        }
+        if p.failsafe == Some(FailsafeKind::Hold) && p.model != ModelKind::Quadrotor {
+            return Err(invalid(
+                "plant.failsafe",
+                "hold",
+                "only the quadrotor has a hold law; use \"constant\" (plant.safe_input)",
+            ));
         }
         if let Some(cmd) = &p.command
             && cmd.is_empty()

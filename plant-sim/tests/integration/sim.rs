@@ -23,6 +23,7 @@ fn settings(x0: Vec<f64>, nu: usize, ts: f64, substeps: u32) -> SimSettings {
         u_min: vec![f64::NEG_INFINITY; nu],
         u_max: vec![f64::INFINITY; nu],
         safe_input: vec![0.0; nu],
+        failsafe: Default::default(),
     }
 }
 
