@@ -243,6 +243,25 @@ impl<T: Topic> Receiver<T> {
         }
     }
 
+    /// [`Receiver::for_each`] with the unique id of each message's publisher (iceoryx2
+    /// sample header), to tell senders apart.
+    pub fn for_each_from(
+        &self,
+        mut f: impl FnMut(&T::Payload, u128),
+    ) -> Result<usize, ChannelError> {
+        let mut n = 0;
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(s)) => {
+                    f(s.payload(), s.header().publisher_id().value());
+                    n += 1;
+                }
+                Ok(None) => return Ok(n),
+                Err(e) => return Err(err("receive", &self.name, e)),
+            }
+        }
+    }
+
     /// Full service name.
     pub fn name(&self) -> &str {
         &self.name

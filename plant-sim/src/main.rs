@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use common::Scenario;
+use common::token::RunToken;
 use iceoryx2::prelude::{LogLevel, set_log_level_from_env_or};
 use plant_sim::node::{RunOptions, run};
 
@@ -47,6 +48,14 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    // The run token: a malformed value is a configuration error, like a bad scenario.
+    let token = match RunToken::from_env() {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
     if cli.check {
         // Also build the truth model and simulator, which checks what the scenario validation does not.
         if let Err(e) = plant_sim::sim::Simulator::from_scenario(&sc) {
@@ -58,6 +67,7 @@ fn main() -> ExitCode {
     }
     set_log_level_from_env_or(LogLevel::Warn);
     let mut opts = RunOptions::defaults(&sc);
+    opts.token = token;
     if let Some(p) = cli.prefix {
         opts.prefix = p;
     }

@@ -5,9 +5,12 @@
 //! A `CLOCK_MONOTONIC` timerfd on an absolute grid t₀ + j·Ts is attached to a
 //! WaitSet next to the input listener (iceoryx2's own `attach_interval` has only
 //! 1 ms resolution). State 0 is published at t₀. On tick j the plant applies the
-//! newest input that has arrived (whatever its seq; none new → a miss, the previous
-//! one held, the safe input after 3 misses), integrates x(j−1) → x(j) and publishes
-//! state j. So an input that answers state j−1 within Ts acts on the interval
+//! newest admitted input that has arrived ([`crate::gate`]: this run's token, a seq
+//! newer than the last applied one and not newer than the published state, well-formed;
+//! none → a miss, the previous one held, the failsafe after 3 misses), integrates
+//! x(j−1) → x(j) and publishes state j. After 3 misses in a row the controller's node is
+//! checked (at most every 100 ms): a dead controller is logged once and recorded
+//! (`controller_lost`), as in lockstep. So an input that answers state j−1 within Ts acts on the interval
 //! [j−1, j) exactly as in lockstep; one that comes later acts one interval late.
 //! Latency *within* a sample is not modelled as dead time. If the plant wakes more
 //! than one period late, it catches up (one step per expiration, publishing only
@@ -17,25 +20,28 @@
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use common::Scenario;
 use common::msg::{Input, State, monotonic_ns};
 use common::rt::TimerFd;
 use common::scenario::{ModelKind, RunMode};
 use common::stats::Percentiles;
+use common::token::RunToken;
 use common::topics::{
     InputTopic, Receiver, Sender, StateTopic, create_node, node_alive, node_name,
 };
+use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 
+use crate::gate::{Awaited, InputGate, Keep, Pending, PublisherId};
 use crate::record::{EndReason, PlantSummary, TrajectoryWriter};
 use crate::run::{
-    Link, LockstepConfig, LoopStats, RunError, Wake, apply, finish, note_input, record_and_advance,
+    Link, LockstepConfig, LoopStats, RunError, Wake, finish, receive, record_and_advance,
     run_lockstep, state_msg, total_steps,
 };
-use crate::sim::Simulator;
+use crate::sim::{MISSES_BEFORE_SAFE, Simulator};
 
 /// The plant's ports: node, state sender, input receiver.
 pub struct Ports {
@@ -46,9 +52,19 @@ pub struct Ports {
 }
 
 impl Ports {
-    /// Opens the plant's services under `prefix`.
+    /// Opens the plant's services under `prefix`. Refuses ([`RunError::PrefixInUse`])
+    /// if another plant node of this prefix is alive: one run per prefix, since two
+    /// plants would answer each other's controllers and end each other's runs.
     pub fn open(prefix: &str) -> Result<Self, RunError> {
-        let node = create_node(&node_name("plant", prefix))?;
+        let name = node_name("plant", prefix);
+        let node = create_node(&name)?;
+        if let Some(pid) = other_alive_node(&node, &name) {
+            return Err(RunError::PrefixInUse {
+                prefix: prefix.to_string(),
+                node: name,
+                pid,
+            });
+        }
         // iceoryx2 installs its SIGINT/SIGTERM handlers lazily, on the first
         // termination check: do it now, before anything is published, so an early
         // signal is caught instead of killing the process with unflushed records.
@@ -68,6 +84,24 @@ impl Ports {
     fn terminated(&self) -> bool {
         self.node.wait(Duration::ZERO).is_err()
     }
+}
+
+/// The pid of an alive node named `name` other than `own`, if any. Checked after
+/// creating `own`, so of two plants started at once at least one sees the other.
+fn other_alive_node(own: &Node<ipc::Service>, name: &str) -> Option<i32> {
+    let mut found = None;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = &state
+            && view.id() != own.id()
+            && let Some(d) = view.details()
+            && d.name().as_str() == name
+        {
+            found = Some(d.process_id().value());
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    found
 }
 
 struct IpcLink<'a, 'w, 'g> {
@@ -106,6 +140,11 @@ impl Link for IpcLink<'_, '_, '_> {
 
     fn drain(&mut self, f: &mut dyn FnMut(&Input)) -> Result<(), RunError> {
         self.ports.input.for_each(|i| f(i))?;
+        Ok(())
+    }
+
+    fn drain_from(&mut self, f: &mut dyn FnMut(&Input, PublisherId)) -> Result<(), RunError> {
+        self.ports.input.for_each_from(|i, from| f(i, from))?;
         Ok(())
     }
 
@@ -150,17 +189,63 @@ pub fn lockstep_ipc<W: Write>(
     run_lockstep(sim, &mut link, rec, cfg)
 }
 
+/// Realtime: tells a dead controller from a slow one after [`MISSES_BEFORE_SAFE`]
+/// misses in a row, checking its node at most every [`LostWatch::PERIOD`].
+#[derive(Debug, Default)]
+struct LostWatch {
+    misses_in_row: u32,
+    next_check: Option<Instant>,
+    dead: bool,
+}
+
+impl LostWatch {
+    const PERIOD: Duration = Duration::from_millis(100);
+
+    fn answered(&mut self, k: u64) {
+        self.misses_in_row = 0;
+        if self.dead {
+            tracing::info!(k, "controller is back");
+            self.dead = false;
+        }
+    }
+
+    fn missed(&mut self, k: u64, link: &mut impl Link, stats: &mut LoopStats) {
+        self.misses_in_row = self.misses_in_row.saturating_add(1);
+        let now = Instant::now();
+        if self.dead
+            || self.misses_in_row < MISSES_BEFORE_SAFE
+            || stats.inputs_received == 0
+            || self.next_check.is_some_and(|t| now < t)
+        {
+            return;
+        }
+        self.next_check = Some(now + Self::PERIOD);
+        if !link.peer_alive() {
+            self.dead = true;
+            if !stats.controller_dead_reported {
+                tracing::warn!(k, "controller process is dead; applying the failsafe");
+                stats.controller_dead_reported = true;
+            }
+        }
+    }
+}
+
 /// Realtime over iceoryx2 (see the module docs).
 pub fn realtime_ipc<W: Write>(
     sim: &mut Simulator,
     ports: &Ports,
     rec: &mut TrajectoryWriter<W>,
     duration_s: f64,
+    token: RunToken,
 ) -> Result<LoopStats, RunError> {
     let n_steps = total_steps(duration_s, sim.ts());
     let period_ns = ((sim.ts() * 1e9).round() as u64).max(1);
     let mut stats = LoopStats::default();
     let mut buf = vec![0.0; sim.nx()];
+    let mut gate = InputGate::new(token, sim.nu());
+    let mut pending = Pending::default();
+    let mut last_applied: Option<u64> = None;
+    let mut watch = LostWatch::default();
     let ws = new_waitset()?;
     let in_guard = attach_input(&ws, ports)?;
     let mut link = IpcLink {
@@ -168,14 +253,13 @@ pub fn realtime_ipc<W: Write>(
         ws: &ws,
         guard: &in_guard,
     };
-    let mut msg = state_msg(sim, &mut buf);
+    let mut msg = state_msg(sim, &mut buf, token);
     link.publish(&mut msg)?;
     let t0 = msg.stamp_ns;
     let timer = TimerFd::absolute(t0 + period_ns, period_ns)?;
     let tick_guard = ws
         .attach_notification(&timer)
         .map_err(|e| RunError::Other(format!("attach timerfd: {e:?}")))?;
-    let mut newest: Option<(Input, Option<f64>)> = None;
     let mut expirations: u64 = 0;
     'outer: while sim.k() < n_steps {
         let mut ticks = 0u64;
@@ -204,10 +288,20 @@ pub fn realtime_ipc<W: Write>(
             _ => {}
         }
         if inputs {
-            ports.input.for_each(|inp| {
-                stats.inputs_received += 1;
-                let lat = note_input(&mut stats, inp);
-                newest = Some((*inp, lat));
+            let awaited = Awaited::Range {
+                after: last_applied,
+                upto: sim.k(),
+            };
+            ports.input.for_each_from(|inp, from| {
+                receive(
+                    &mut gate,
+                    &mut pending,
+                    &mut stats,
+                    inp,
+                    from,
+                    awaited,
+                    Keep::Newest,
+                );
             })?;
         }
         if ticks == 0 {
@@ -219,9 +313,17 @@ pub fn realtime_ipc<W: Write>(
         stats.jitter_us.push(now.saturating_sub(grid) as f64 * 1e-3);
         stats.overruns += ticks - 1;
         for _ in 0..ticks {
-            let (flags, input_seq, lat) = match newest.take() {
-                Some((inp, lat)) => (apply(sim, &inp), Some(inp.seq), lat),
-                None => (sim.miss(), None, None),
+            let k = sim.k();
+            let (flags, input_seq, lat) = match pending.decide(sim, &mut gate) {
+                Some((fl, seq, lat)) => {
+                    last_applied = Some(seq);
+                    watch.answered(k);
+                    (fl, Some(seq), lat)
+                }
+                None => {
+                    watch.missed(k, &mut link, &mut stats);
+                    (sim.miss() | pending.miss_flags(), None, None)
+                }
             };
             if !record_and_advance(sim, rec, input_seq, flags, lat, &mut stats)? {
                 stats.end = Some(EndReason::Diverged);
@@ -231,14 +333,16 @@ pub fn realtime_ipc<W: Write>(
                 break 'outer;
             }
         }
-        let mut msg = state_msg(sim, &mut buf);
+        let mut msg = state_msg(sim, &mut buf, token);
         link.publish(&mut msg)?;
     }
     if stats.end.is_none() {
         stats.end = Some(EndReason::Duration);
     }
+    stats.discarded = gate.discarded();
+    stats.publisher_changes = gate.publisher_changes();
     drop(tick_guard);
-    finish(sim, &mut link, rec, &mut buf)?;
+    finish(sim, &mut link, rec, &mut buf, token)?;
     Ok(stats)
 }
 
@@ -249,6 +353,8 @@ pub struct RunOptions {
     pub prefix: String,
     /// Output folder for `trajectory.csv` and `plant_summary.json`.
     pub out_dir: PathBuf,
+    /// The run token (from `TMPC_RUN_TOKEN`; [`RunToken::NONE`] when unsupervised).
+    pub token: RunToken,
 }
 
 impl RunOptions {
@@ -257,6 +363,7 @@ impl RunOptions {
         RunOptions {
             prefix: format!("tmpc/{}", sc.name()),
             out_dir: sc.output_dir(),
+            token: RunToken::NONE,
         }
     }
 }
@@ -291,6 +398,8 @@ pub fn summarize(sc: &Scenario, sim: &Simulator, stats: &LoopStats) -> PlantSumm
         latency_us: Percentiles::of(&stats.latency_us),
         input_hop_us: Percentiles::of(&stats.input_hop_us),
         controller_lost: stats.controller_dead_reported,
+        discarded_inputs: stats.discarded,
+        publisher_changes: stats.publisher_changes,
         final_state: sim.state().to_vec(),
     }
 }
@@ -307,9 +416,10 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> Result<PlantSummary, RunError> {
     std::fs::create_dir_all(&opts.out_dir)
         .map_err(|e| RunError::Other(format!("cannot create {}: {e}", opts.out_dir.display())))?;
     let mut sim = Simulator::from_scenario(sc)?;
+    // The prefix check comes first: a refused plant leaves the records alone.
+    let ports = Ports::open(&opts.prefix)?;
     let file = create_file(&opts.out_dir, "trajectory.csv")?;
     let mut rec = TrajectoryWriter::new(BufWriter::new(file), sim.nx(), sim.nu())?;
-    let ports = Ports::open(&opts.prefix)?;
     tracing::info!(
         prefix = %opts.prefix,
         out = %opts.out_dir.display(),
@@ -321,10 +431,13 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> Result<PlantSummary, RunError> {
     );
     let res = match sc.run.mode {
         RunMode::Lockstep => {
-            let cfg = LockstepConfig::new(sc.run.duration_s, sc.run.lockstep_timeout_ms);
+            let mut cfg = LockstepConfig::new(sc.run.duration_s, sc.run.lockstep_timeout_ms);
+            cfg.token = opts.token;
             lockstep_ipc(&mut sim, &ports, &mut rec, &cfg)
         }
-        RunMode::Realtime => realtime_ipc(&mut sim, &ports, &mut rec, sc.run.duration_s),
+        RunMode::Realtime => {
+            realtime_ipc(&mut sim, &ports, &mut rec, sc.run.duration_s, opts.token)
+        }
     };
     let flushed = rec.flush();
     let stats = match res {

@@ -13,6 +13,7 @@ use std::io::{self, Write};
 use common::stats::Percentiles;
 use serde::Serialize;
 
+use crate::gate::Discarded;
 use crate::sim::Counters;
 
 /// Writes `trajectory.csv` rows into any writer (buffered by the caller or not).
@@ -144,6 +145,12 @@ pub struct PlantSummary {
     pub input_hop_us: Option<Percentiles>,
     /// The controller process was detected dead (iceoryx2 dead-node detection) during the run.
     pub controller_lost: bool,
+    /// Inputs discarded without being applied, by kind: another run's token, malformed
+    /// (each one; `rejections` counts the samples that held the last good input instead),
+    /// a seq not awaited.
+    pub discarded_inputs: Discarded,
+    /// How often the applied inputs' publisher changed (a restarted controller, a second sender).
+    pub publisher_changes: u64,
     /// Final true state.
     pub final_state: Vec<f64>,
 }

@@ -3,10 +3,12 @@
 //!
 //! The protocol (`docs/plant-contract.md`, §4), for k = 0, 1, …:
 //! 1. publish state k (measured), `t_sim_ns = k·Ts`;
-//! 2. wait for an Input with `seq == k` (older seqs are ignored and counted as stale),
+//! 2. wait for an admitted Input with `seq == k` ([`crate::gate`]: this run's token, the
+//!    awaited seq, well-formed; older seqs are ignored and counted as stale, foreign and
+//!    malformed ones are discarded and counted without ending the wait),
 //!    re-publishing state k every [`LockstepConfig::republish`] while waiting; the wait is
 //!    bounded by [`LockstepConfig::timeout`] (k = 0: [`LockstepConfig::first_timeout`]);
-//!    on timeout count a miss and hold the last input (the safe input after 3 misses);
+//!    on timeout count a miss and hold the last input (the failsafe after 3 misses);
 //! 3. apply the input (ZOH), record sample k and the substeps, integrate to k+1.
 //!
 //! When k·Ts ≥ duration (or on SIGINT/SIGTERM) the final state is published with
@@ -16,8 +18,10 @@ use std::io::Write;
 use std::time::{Duration, Instant};
 
 use common::msg::{Input, State, monotonic_ns};
+use common::token::RunToken;
 use common::topics::ChannelError;
 
+use crate::gate::{Awaited, Candidate, Discarded, InputGate, Keep, Pending, PublisherId};
 use crate::record::{EndReason, TrajectoryWriter};
 use crate::sim::{SimError, Simulator};
 
@@ -36,6 +40,19 @@ pub enum RunError {
     /// The realtime timer could not be set up.
     #[error("timer: {0}")]
     Timer(#[from] common::rt::RtError),
+    /// Another plant is already running under the same prefix.
+    #[error(
+        "another plant is already running on prefix `{prefix}` (live node `{node}`, pid {pid}); \
+         one run per prefix: choose another --prefix or stop that run"
+    )]
+    PrefixInUse {
+        /// The prefix.
+        prefix: String,
+        /// The live node's name.
+        node: String,
+        /// Its process id.
+        pid: i32,
+    },
     /// Anything else (waitset), with context.
     #[error("{0}")]
     Other(String),
@@ -58,6 +75,10 @@ pub trait Link {
     fn wait(&mut self, timeout: Duration) -> Result<Wake, RunError>;
     /// Calls `f` on every pending input, oldest first.
     fn drain(&mut self, f: &mut dyn FnMut(&Input)) -> Result<(), RunError>;
+    /// [`Link::drain`] with each input's publisher; links that cannot tell report 0.
+    fn drain_from(&mut self, f: &mut dyn FnMut(&Input, PublisherId)) -> Result<(), RunError> {
+        self.drain(&mut |i| f(i, 0))
+    }
     /// Whether SIGINT/SIGTERM arrived (checked once per step, since a fast
     /// controller may answer before the loop ever blocks in [`Link::wait`]).
     fn terminate_requested(&mut self) -> bool {
@@ -82,6 +103,8 @@ pub struct LockstepConfig {
     pub first_timeout: Duration,
     /// Re-publication period of the awaited state.
     pub republish: Duration,
+    /// The run token: stamped into every state; only inputs it admits are applied.
+    pub token: RunToken,
 }
 
 impl LockstepConfig {
@@ -93,6 +116,7 @@ impl LockstepConfig {
             timeout,
             first_timeout: timeout.max(Duration::from_secs(10)),
             republish: Duration::from_millis(100),
+            token: RunToken::NONE,
         }
     }
 }
@@ -120,6 +144,10 @@ pub struct LoopStats {
     pub diverged: Option<String>,
     /// Whether the controller was detected dead (dead-node detection) at some point.
     pub controller_dead_reported: bool,
+    /// Inputs discarded by the gate, by kind.
+    pub discarded: Discarded,
+    /// Changes of the publisher whose inputs were applied.
+    pub publisher_changes: u64,
 }
 
 /// Number of samples of a run: the first k with k·Ts ≥ duration.
@@ -134,11 +162,13 @@ pub fn total_steps(duration_s: f64, ts: f64) -> u64 {
     }
 }
 
-/// The state message for the simulator's current sample (measured state).
-pub(crate) fn state_msg(sim: &mut Simulator, buf: &mut [f64]) -> State {
+/// The state message for the simulator's current sample (measured state), stamped with the run token.
+pub(crate) fn state_msg(sim: &mut Simulator, buf: &mut [f64], token: RunToken) -> State {
     sim.measure(buf);
     let t_ns = (sim.k() as f64 * sim.ts() * 1e9).round() as u64;
-    State::new(sim.k(), t_ns, buf)
+    let mut s = State::new(sim.k(), t_ns, buf);
+    s.token = token.value();
+    s
 }
 
 /// Latency (µs) of an input received now, if its echo stamp is usable.
@@ -161,15 +191,32 @@ pub(crate) fn note_input(stats: &mut LoopStats, inp: &Input) -> Option<f64> {
     lat
 }
 
-/// Applies a received input (validated with [`Input::check`]) and returns its flags.
-pub(crate) fn apply(sim: &mut Simulator, inp: &Input) -> u32 {
-    match inp.check(sim.nu()) {
-        Ok(()) => sim.set_input(inp.values()),
-        Err(e) => {
-            tracing::warn!(seq = inp.seq, "input rejected: {e}");
-            sim.reject()
-        }
+/// Classifies a received input, records the timing of admitted ones and offers it to `pending`.
+pub(crate) fn receive(
+    gate: &mut InputGate,
+    pending: &mut Pending,
+    stats: &mut LoopStats,
+    inp: &Input,
+    from: PublisherId,
+    awaited: Awaited,
+    keep: Keep,
+) {
+    stats.inputs_received += 1;
+    let v = gate.classify(inp, from, awaited);
+    let latency_us = if v == crate::gate::Verdict::Foreign {
+        None
+    } else {
+        note_input(stats, inp)
+    };
+    if v == crate::gate::Verdict::Stale {
+        stats.stale_inputs += 1;
     }
+    let c = Candidate {
+        input: *inp,
+        latency_us,
+        from,
+    };
+    pending.offer(gate, v, c, keep);
 }
 
 /// Records sample k with its input, integrates to k+1 recording the substeps.
@@ -223,8 +270,9 @@ pub(crate) fn finish<L: Link, W: Write>(
     link: &mut L,
     rec: &mut TrajectoryWriter<W>,
     buf: &mut [f64],
+    token: RunToken,
 ) -> Result<(), RunError> {
-    let mut s = state_msg(sim, buf);
+    let mut s = state_msg(sim, buf, token);
     s.flags |= State::FLAG_FINAL;
     rec.row(sim.t(), "sample", sim.k(), sim.state(), None, None, 0, None)?;
     rec.flush()?;
@@ -241,6 +289,8 @@ pub fn run_lockstep<L: Link, W: Write>(
     let n_steps = total_steps(cfg.duration_s, sim.ts());
     let mut stats = LoopStats::default();
     let mut buf = vec![0.0; sim.nx()];
+    let mut gate = InputGate::new(cfg.token, sim.nu());
+    let mut pending = Pending::default();
     let mut controller_dead = false;
     loop {
         let k = sim.k();
@@ -248,7 +298,7 @@ pub fn run_lockstep<L: Link, W: Write>(
             stats.end = Some(EndReason::Duration);
             break;
         }
-        let mut msg = state_msg(sim, &mut buf);
+        let mut msg = state_msg(sim, &mut buf, cfg.token);
         link.publish(&mut msg)?;
         let start = Instant::now();
         let limit = if k == 0 {
@@ -263,23 +313,21 @@ pub fn run_lockstep<L: Link, W: Write>(
         } else {
             start + cfg.republish
         };
-        let mut answer: Option<(Input, Option<f64>)> = None;
         let mut terminate = false;
         loop {
-            link.drain(&mut |inp: &Input| {
-                stats.inputs_received += 1;
-                let lat = note_input(&mut stats, inp);
-                if inp.seq == k {
-                    if answer.is_none() {
-                        answer = Some((*inp, lat));
-                    }
-                } else if inp.seq < k {
-                    stats.stale_inputs += 1;
-                } else {
-                    tracing::warn!(seq = inp.seq, k, "input from the future ignored");
-                }
+            link.drain_from(&mut |inp: &Input, from| {
+                let awaited = Awaited::Exactly(k);
+                receive(
+                    &mut gate,
+                    &mut pending,
+                    &mut stats,
+                    inp,
+                    from,
+                    awaited,
+                    Keep::First,
+                );
             })?;
-            if answer.is_some() {
+            if pending.settled() {
                 if controller_dead {
                     tracing::info!(k, "controller is back");
                     controller_dead = false;
@@ -310,18 +358,18 @@ pub fn run_lockstep<L: Link, W: Write>(
             stats.end = Some(EndReason::Signal);
             break;
         }
-        let (flags, input_seq, lat) = match answer {
-            Some((inp, lat)) => (apply(sim, &inp), Some(inp.seq), lat),
+        let (flags, input_seq, lat) = match pending.decide(sim, &mut gate) {
+            Some((fl, seq, lat)) => (fl, Some(seq), lat),
             None => {
                 if controller_dead {
                     if !stats.controller_dead_reported {
-                        tracing::warn!(k, "controller process is dead; holding the safe input");
+                        tracing::warn!(k, "controller process is dead; applying the failsafe");
                         stats.controller_dead_reported = true;
                     }
                 } else {
                     tracing::warn!(k, "no input for state {k} within {limit:?}; holding");
                 }
-                (sim.miss(), None, None)
+                (sim.miss() | pending.miss_flags(), None, None)
             }
         };
         if !record_and_advance(sim, rec, input_seq, flags, lat, &mut stats)? {
@@ -329,6 +377,8 @@ pub fn run_lockstep<L: Link, W: Write>(
             break;
         }
     }
-    finish(sim, link, rec, &mut buf)?;
+    stats.discarded = gate.discarded();
+    stats.publisher_changes = gate.publisher_changes();
+    finish(sim, link, rec, &mut buf, cfg.token)?;
     Ok(stats)
 }

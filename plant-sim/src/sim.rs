@@ -42,8 +42,11 @@ pub mod flags {
     pub const MISSED: u32 = 2;
     /// The input was rejected (non-finite or wrong dimension); the last good one was held.
     pub const REJECTED: u32 = 4;
-    /// The controller is presumed dead; the safe input is held.
+    /// The controller is presumed dead; the failsafe is applied.
     pub const SAFE: u32 = 8;
+    /// Inputs received for this sample were discarded (another run's token, malformed,
+    /// or a seq not awaited) besides the one the row shows (see `crate::gate`).
+    pub const DISCARDED: u32 = 16;
 }
 
 /// Number of consecutive misses after which the safe input is held.
