@@ -146,10 +146,13 @@ struct Ports {
     sp_rx: Receiver<SetPointTopic>,
     input_tx: Sender<InputTopic>,
     tel_tx: Sender<TelemetryTopic>,
+    /// The run token stamped into every input (`TMPC_RUN_TOKEN`; 0 unsupervised).
+    token: u64,
 }
 
 impl Ports {
     fn open(prefix: &str, with_obstacles: bool) -> Result<Ports> {
+        let token = common::RunToken::from_env()?.value();
         let node = create_node(&node_name("controller", prefix))?;
         let lidar_node = node_name("lidar", prefix);
         let state_rx = Receiver::<StateTopic>::open(&node, prefix)?;
@@ -169,6 +172,7 @@ impl Ports {
             sp_rx,
             input_tx,
             tel_tx,
+            token,
         })
     }
 
@@ -361,6 +365,7 @@ fn serve(
         finished = st.flags & State::FLAG_FINAL != 0;
         match rt.on_state(&st, monotonic_ns()) {
             Some(Answer::Fresh(mut input, mut tel)) => {
+                input.token = ports.token;
                 input.stamp_ns = monotonic_ns();
                 ports.input_tx.send(&input)?;
                 timing.note(st.stamp_ns, t_wake, input.stamp_ns, tel.solve_ns);
@@ -370,6 +375,7 @@ fn serve(
                 progress.update(&st, &tel, rt.counters());
             }
             Some(Answer::Duplicate(mut input)) => {
+                input.token = ports.token;
                 input.stamp_ns = monotonic_ns();
                 ports.input_tx.send(&input)?;
             }

@@ -24,7 +24,14 @@ Protocol: lockstep only (docs/plant-contract.md §4). For k = 0, 1, ...:
 publish State k, wait for the Input with seq == k (re-publishing State k every
 100 ms; timeout `run.lockstep_timeout_ms`, at least 10 s for k = 0; on a
 timeout hold the last input, after 3 consecutive misses the safe input),
-apply it, integrate to k+1. When k*Ts >= run.duration_s: publish the final
+apply it, integrate to k+1.
+
+Run token: the supervisor puts TMPC_RUN_TOKEN in the environment. Every State
+carries it, and only an Input with the same token is obeyed (without the
+variable, token 0, every sender is obeyed). A foreign, malformed or unexpected
+input is counted and never ends the wait for the controller's answer, except a
+malformed one from the publisher whose input was applied last (the controller
+itself is broken: it is rejected at once and the last good input held). When k*Ts >= run.duration_s: publish the final
 state with FLAG_FINAL, write trajectory.csv and plant_summary.json, exit 0.
 
 Exit codes: 0 done, 2 bad arguments/scenario or iceoryx2 missing, 1 runtime error.
@@ -70,6 +77,23 @@ class ScenarioError(Exception):
     pass
 
 
+TOKEN_ENV = "TMPC_RUN_TOKEN"
+
+
+def run_token() -> int:
+    """The run token from the environment: 0 if unset, else a non-zero decimal u64."""
+    v = os.environ.get(TOKEN_ENV)
+    if v is None:
+        return 0
+    try:
+        t = int(v.strip(), 10)
+    except ValueError:
+        t = 0
+    if not 0 < t < 2**64:
+        raise ScenarioError(f"{TOKEN_ENV} = {v!r} is not a non-zero decimal 64-bit integer")
+    return t
+
+
 class Settings:
     """What the plant needs from the scenario (the same keys plant-sim reads)."""
 
@@ -92,12 +116,17 @@ class Settings:
             self.u_min = [float(v) for v in lin.get("u_min", [-math.inf] * NU)]
             self.u_max = [float(v) for v in lin.get("u_max", [math.inf] * NU)]
             self.safe = [float(v) for v in plant.get("safe_input", [0.0] * NU)]
+            self.failsafe = plant.get("failsafe", "constant")
             nu_pred = len(lin["b"][0]) if lin.get("b") else None
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise ScenarioError(f"scenario {path}: missing or bad key: {e!r}") from e
         if self.mode != "lockstep":
             raise ScenarioError(
                 f"run.mode = {self.mode!r}: this example plant implements the lockstep protocol only"
+            )
+        if self.failsafe != "constant":
+            raise ScenarioError(
+                f"plant.failsafe = {self.failsafe!r}: this cart holds plant.safe_input only (\"constant\")"
             )
         if len(self.x0) != NX or any(not math.isfinite(v) for v in self.x0):
             raise ScenarioError(f"plant.x0 = {self.x0}: must be {NX} finite numbers [px, py, vx, vy]")
@@ -230,15 +259,16 @@ class Channels:
         return result not in (iox2.WaitSetRunResult.TerminationRequest, iox2.WaitSetRunResult.Interrupt)
 
     def inputs(self):
-        """Yields copies of every pending Input, oldest first."""
+        """Yields (copy, publisher id) of every pending Input, oldest first."""
         while True:
             s = self.input_sub.receive()
             if s is None:
                 return
             msg = wire.Input()
             ctypes.memmove(ctypes.byref(msg), s.payload_ptr, ctypes.sizeof(msg))
+            publisher = s.header.publisher_id.value
             s.delete()
-            yield msg
+            yield msg, publisher
 
 
 def check_input(inp) -> str | None:
@@ -253,7 +283,7 @@ def check_input(inp) -> str | None:
     return None
 
 
-def run(st: Settings, drag: float, prefix: str, out: Path, iox2) -> int:
+def run(st: Settings, drag: float, prefix: str, out: Path, iox2, token: int) -> int:
     out.mkdir(parents=True, exist_ok=True)
     model = Cart(drag)
     ch = Channels(iox2, prefix)
@@ -266,11 +296,14 @@ def run(st: Settings, drag: float, prefix: str, out: Path, iox2) -> int:
     consecutive_misses = 0
     c = dict(steps=0, inputs_applied=0, saturations=0, rejections=0, misses=0, safe_holds=0,
              inputs_received=0, stale_inputs=0, republished=0)
+    discarded = dict(foreign_token=0, malformed=0, wrong_seq=0)
+    controller = None         # publisher of the last applied input
     latencies = []
     end = "duration"
     h = st.ts / st.substeps
     msg = wire.State()
     msg.dim = NX
+    msg.token = token
 
     def fill(k, flags):
         msg.seq = k
@@ -287,23 +320,32 @@ def run(st: Settings, drag: float, prefix: str, out: Path, iox2) -> int:
         limit = max(st.timeout_s, FIRST_TIMEOUT_MIN_S) if k == 0 else st.timeout_s
         deadline = start + limit
         next_rep = start + REPUBLISH_S
-        answer = None
+        answer = None             # the valid input for step k
+        invalid = None            # else a malformed one, to reject at the end of the wait
+        settled = False
         alive = True
         while True:
-            for inp in ch.inputs():
+            for inp, publisher in ch.inputs():
                 c["inputs_received"] += 1
+                if token and inp.token != token:
+                    discarded["foreign_token"] += 1
+                    continue
                 now_ns = monotonic_ns()
                 lat = (now_ns - inp.state_stamp_ns) * 1e-3 if 0 < inp.state_stamp_ns <= now_ns else None
                 if lat is not None:
                     latencies.append(lat)
-                if inp.seq == k:
-                    if answer is None:
-                        answer = (inp, lat)
-                elif inp.seq < k:
+                if inp.seq < k:
                     c["stale_inputs"] += 1
-                else:
-                    log.warning("input seq %d from the future ignored (awaiting %d)", inp.seq, k)
-            if answer is not None:
+                elif inp.seq > k:
+                    discarded["wrong_seq"] += 1
+                elif check_input(inp) is not None:
+                    discarded["malformed"] += 1
+                    invalid = invalid or (inp, lat)
+                    if publisher == controller:  # the controller itself is broken: stop waiting
+                        invalid, settled = (inp, lat), True
+                elif answer is None:
+                    answer, settled = (inp, lat, publisher), True
+            if settled:
                 break
             now = time.monotonic()
             if now >= deadline:
@@ -320,8 +362,11 @@ def run(st: Settings, drag: float, prefix: str, out: Path, iox2) -> int:
             break
         lat = None
         input_seq = None
-        if answer is not None:
-            inp, lat = answer
+        if answer is not None or invalid is not None:
+            if answer is not None:
+                inp, lat, controller = answer
+            else:
+                inp, lat = invalid
             input_seq = inp.seq
             reason = check_input(inp)
             consecutive_misses = 0
@@ -372,7 +417,8 @@ def run(st: Settings, drag: float, prefix: str, out: Path, iox2) -> int:
     ch.publish(msg)
     summary = dict(scenario=st.name, mode="lockstep", model=f"python cart2d (drag {drag} 1/s)",
                    ts=st.ts, substeps=st.substeps, t_end=k * st.ts, end=end, **c, overruns=0,
-                   jitter_us=None, latency_us=percentiles(latencies), final_state=x)
+                   jitter_us=None, latency_us=percentiles(latencies), discarded_inputs=discarded,
+                   final_state=x)
     (out / "plant_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     log.info("python plant finished: %d steps, %d misses, end %s", c["steps"], c["misses"], end)
     # Keep the publisher alive a moment so that the FINAL sample surely reaches the subscribers.
@@ -392,6 +438,7 @@ def main(argv=None) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         st = Settings(a.scenario)
+        token = run_token()
         if not (math.isfinite(a.drag) and a.drag >= 0):
             raise ScenarioError(f"--drag {a.drag}: must be finite and >= 0")
     except ScenarioError as e:
@@ -405,7 +452,7 @@ def main(argv=None) -> int:
     prefix = a.prefix or f"tmpc/{st.name}"
     out = a.out or (a.scenario.resolve().parent / ".." / "runs" / st.name)
     try:
-        return run(st, a.drag, prefix, out, iox2)
+        return run(st, a.drag, prefix, out, iox2, token)
     except Exception as e:  # iceoryx2 errors are exceptions named after the Rust error
         log.error("python plant failed: %s: %s", type(e).__name__, e)
         return 1

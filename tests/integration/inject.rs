@@ -78,6 +78,51 @@ impl Injector {
         self.input_tx.send(&i).expect("inject input");
     }
 
+    /// A forged input answering `seq` with a raw status code, stamped with `token`.
+    pub fn input_with_token(&self, seq: u64, u: &[f64], status: u32, token: u64) {
+        let mut i = Input::new(seq, u, InputStatus::Optimal);
+        i.status = status;
+        i.token = token;
+        i.stamp_ns = monotonic_ns();
+        self.input_tx.send(&i).expect("inject input");
+    }
+
+    /// Answers every new real state first with `forge(state)` (a list of inputs with
+    /// their tokens) until the run's FINAL state or `limit`; returns the states answered.
+    pub fn answer_first(
+        &self,
+        limit: Duration,
+        mut forge: impl FnMut(&State) -> Vec<(Input, u64)>,
+    ) -> u64 {
+        let t0 = Instant::now();
+        let mut last = None;
+        let mut n = 0;
+        while t0.elapsed() < limit {
+            let _ = self
+                .states
+                .listener()
+                .timed_wait(|_| {}, Duration::from_millis(20));
+            let Some(s) = self.states.latest().expect("receive state") else {
+                continue;
+            };
+            if s.flags & State::FLAG_FINAL != 0 {
+                break;
+            }
+            if last == Some(s.seq) {
+                continue;
+            }
+            last = Some(s.seq);
+            n += 1;
+            for (mut i, token) in forge(&s) {
+                i.token = token;
+                i.state_stamp_ns = s.stamp_ns;
+                i.stamp_ns = monotonic_ns();
+                self.input_tx.send(&i).expect("inject input");
+            }
+        }
+        n
+    }
+
     /// A forged, empty (obstacle-free) but valid obstacle set for `seq` (token 0).
     pub fn empty_obstacles(&self, seq: u64) {
         let set = ObstacleSet {

@@ -4,6 +4,7 @@
 mod faults;
 mod inject;
 mod ipc_bench;
+mod plant_trust;
 mod python_plant;
 mod support;
 mod system;
