@@ -303,3 +303,120 @@ fn plant_swap_python_to_plant_sim_on_the_same_prefix() {
     );
     assert_eq!(p["misses"], 0, "plant-sim was not served: {p:#}");
 }
+
+/// Samples of trajectory.csv as (t, x, flags).
+fn samples(path: &Path) -> Vec<(f64, Vec<f64>, u32)> {
+    let text = std::fs::read_to_string(path).expect("trajectory.csv");
+    text.lines()
+        .skip(1)
+        .filter(|l| l.contains(",sample,"))
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            let x = c[3..15].iter().map(|v| v.parse().expect("x")).collect();
+            let flags = c[c.len() - 2].parse().expect("flags");
+            (c[0].parse().expect("t"), x, flags)
+        })
+        .collect()
+}
+
+/// The quadrotor's failsafe (`plant.failsafe = "hold"`, its default): the controller is
+/// killed while the UAV flies; the plant's own hold brings it to rest near where the
+/// failsafe engaged, without a collision and inside the map.
+#[test]
+fn controller_killed_uav_hold_brings_it_to_rest() {
+    ensure_binaries();
+    let out = temp_out("fault-hold");
+    let sc = scenario_copy(
+        "uav_cluttered",
+        &out,
+        &[
+            ("duration_s = 130.0", "duration_s = 9.0"),
+            ("x0 = [-17.0, -12.0, 0.0,", "x0 = [-13.0, -7.0, 7.0,"),
+            ("substeps = 2", "substeps = 2\nfailsafe = \"hold\""),
+        ],
+    );
+    let prefix = unique("fault-hold");
+    let mut sup = supervise(&sc, &out, &prefix);
+    // 1.5 s into the flight: the controller is accelerating the vehicle towards the target.
+    wait_rows(&out.join("controller.csv"), 150, Duration::from_secs(120));
+    kill9(find_pid("controller", &prefix).expect("controller pid"));
+    let st = wait_limited(&mut sup, Duration::from_secs(240), "supervisor");
+    assert!(
+        !st.success(),
+        "the supervisor must report the dead controller"
+    );
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["steps"], 901, "{s:#}");
+    assert_eq!(s["collisions"], 0, "{s:#}");
+    let p = read_json(&out.join("plant_summary.json"));
+    assert_eq!(p["controller_lost"], true, "{p:#}");
+    let rows = samples(&out.join("trajectory.csv"));
+    let engaged = rows
+        .iter()
+        .position(|r| r.2 & 8 != 0)
+        .expect("the failsafe never engaged");
+    let speed = |x: &[f64]| (x[6] * x[6] + x[7] * x[7] + x[8] * x[8]).sqrt();
+    let (t0, x0, _) = &rows[engaged];
+    assert!(
+        speed(x0) > 0.3,
+        "not moving when the failsafe engaged: {x0:?}"
+    );
+    assert!(*t0 < 6.0, "engaged too late to settle: t = {t0}");
+    // Every later sample on the failsafe, inside the map and within the braking distance.
+    for (t, x, f) in &rows[engaged..rows.len() - 1] {
+        assert!(f & 8 != 0, "t = {t}: not on the failsafe");
+        assert!(
+            x[0].abs() <= 24.0 && x[1].abs() <= 15.0 && (0.0..=20.0).contains(&x[2]),
+            "t = {t}: left the map at {x:?}"
+        );
+        let d = (0..3).map(|i| (x[i] - x0[i]).powi(2)).sum::<f64>().sqrt();
+        assert!(d < 4.0, "t = {t}: {d} m from the engage point");
+    }
+    // At rest: level, not rotating, not moving.
+    let fin: Vec<f64> = p["final_state"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(speed(&fin) < 0.1, "still moving: {fin:?}");
+    assert!(
+        fin[3].abs() < 0.02 && fin[4].abs() < 0.02,
+        "not level: {fin:?}"
+    );
+    assert!(
+        fin[9..12].iter().all(|w| w.abs() < 0.05),
+        "rotating: {fin:?}"
+    );
+}
+
+/// Realtime: the plant logs a dead controller once and records it, as lockstep does.
+#[test]
+fn realtime_plant_records_a_lost_controller() {
+    ensure_binaries();
+    let out = temp_out("fault-rt-ctrl");
+    let sc = scenario_copy(
+        "ball_plate_t1",
+        &out,
+        &[
+            ("duration_s = 15.0", "duration_s = 5.0"),
+            ("mode = \"lockstep\"", "mode = \"realtime\""),
+        ],
+    );
+    let prefix = unique("fault-rt-ctrl");
+    let mut sup = supervise(&sc, &out, &prefix);
+    wait_rows(&out.join("controller.csv"), 4, Duration::from_secs(60));
+    kill9(find_pid("controller", &prefix).expect("controller pid"));
+    let st = wait_limited(&mut sup, Duration::from_secs(60), "supervisor");
+    assert!(!st.success());
+    let p = read_json(&out.join("plant_summary.json"));
+    assert_eq!(p["mode"], "realtime", "{p:#}");
+    assert_eq!(p["controller_lost"], true, "{p:#}");
+    assert!(p["misses"].as_u64().unwrap_or(0) >= 3, "{p:#}");
+    let log = std::fs::read_to_string(out.join("plant.log")).unwrap_or_default();
+    assert_eq!(
+        log.matches("controller process is dead").count(),
+        1,
+        "plant.log: {log}"
+    );
+}

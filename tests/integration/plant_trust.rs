@@ -39,7 +39,12 @@ fn token(salt: u64) -> u64 {
 
 fn start(out: &Path, prefix: &str, tok: u64) -> Guarded {
     let t = tok.to_string();
-    supervise_env(&uav_short(out), out, prefix, &[("TMPC_RUN_TOKEN", t.as_str())])
+    supervise_env(
+        &uav_short(out),
+        out,
+        prefix,
+        &[("TMPC_RUN_TOKEN", t.as_str())],
+    )
 }
 
 /// The run was flown by its own controller only: every step answered and applied, no
@@ -99,7 +104,10 @@ fn foreign_full_thrust_answering_first_is_not_obeyed() {
         vec![(u, 0), (u, tok ^ 0x5a5a)]
     });
     wait_limited(&mut sup, Duration::from_secs(240), "supervisor");
-    assert!(answered > STEPS / 2, "the injector answered {answered} states");
+    assert!(
+        answered > STEPS / 2,
+        "the injector answered {answered} states"
+    );
     let p = assert_unharmed(&out);
     let d = &p["discarded_inputs"];
     assert!(
@@ -129,7 +137,10 @@ fn foreign_malformed_inputs_answering_first_never_pre_empt_the_controller() {
         vec![(bad, tok), (forged(s.seq, &[f64::NAN; 4], 0), 0)]
     });
     wait_limited(&mut sup, Duration::from_secs(240), "supervisor");
-    assert!(answered > STEPS / 2, "the injector answered {answered} states");
+    assert!(
+        answered > STEPS / 2,
+        "the injector answered {answered} states"
+    );
     let p = assert_unharmed(&out);
     let d = &p["discarded_inputs"];
     // One publisher's queue holds one sample: of each pair, at least the newer arrives.

@@ -368,7 +368,7 @@ fn wrong_python_payload_is_refused() {
          5 = misread values)\n{stdout}\n{stderr}"
     );
     assert!(
-        stdout.contains(&format!("OK correct wire.State (160 B) read seq={seq}")),
+        stdout.contains(&format!("OK correct wire.State (168 B) read seq={seq}")),
         "{stdout}"
     );
     for case in ["wrong-size", "wrong-name", "wrong-alignment"] {
@@ -399,10 +399,10 @@ fn contract_doc_tables_match_wire_py() {
     );
     let doc = std::fs::read_to_string(repo().join("docs/plant-contract.md")).unwrap();
     for needle in [
-        "#### `State` — type name `tmpc::State`, size 160 B, alignment 8 B",
-        "| 32 | 128 | `x` | `[f64; 16]` |",
-        "#### `Input` — type name `tmpc::Input`, size 104 B, alignment 8 B",
-        "| 40 | 64 | `u` | `[f64; 8]` |",
+        "#### `State` — type name `tmpc::State`, size 168 B, alignment 8 B",
+        "| 40 | 128 | `x` | `[f64; 16]` |",
+        "#### `Input` — type name `tmpc::Input`, size 112 B, alignment 8 B",
+        "| 48 | 64 | `u` | `[f64; 8]` |",
     ] {
         assert!(doc.contains(needle), "missing in the contract: {needle}");
     }
