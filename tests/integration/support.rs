@@ -202,8 +202,14 @@ pub fn supervise_command(scenario: &Path, out: &Path, prefix: &str, quiet: bool)
 }
 
 pub fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Guarded {
+    supervise_env(scenario, out, prefix, &[])
+}
+
+/// [`supervise`] with extra environment variables for the supervisor and its children.
+pub fn supervise_env(scenario: &Path, out: &Path, prefix: &str, env: &[(&str, &str)]) -> Guarded {
     Guarded(
         supervise_command(scenario, out, prefix, true)
+            .envs(env.iter().copied())
             .spawn()
             .expect("start supervisor"),
     )
