@@ -9,16 +9,20 @@
 //! * [`scenario`] — the typed, validated scenario file read by every process;
 //! * [`map`] — the obstacle map format.
 //!
-//! Besides the contract it holds two small utilities every process shares:
+//! Besides the contract it holds small utilities every process shares:
 //!
+//! * [`record`] — record files written in whole rows, summaries written atomically;
+//! * [`console`] — standard output of the tools, quiet on a closed pipe;
 //! * [`stats`] — the one percentile definition (nearest rank) of all summaries;
 //! * [`rt`] — realtime settings (CPU affinity, `SCHED_FIFO`, `mlockall`, PM QoS) and
 //!   the periodic timerfd of the realtime loops.
 //!
 //! It never depends on the solver (clarabel) or the geometry engine (parry).
 
+pub mod console;
 pub mod map;
 pub mod msg;
+pub mod record;
 pub mod rt;
 pub mod scenario;
 pub mod stats;

@@ -7,13 +7,12 @@
 //! use the newest and count its age), solve within the budget, publish the
 //! input, then the telemetry.
 
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use common::msg::{SetPoint, State, monotonic_ns};
+use common::record::RowFile;
 use common::rt;
 use common::scenario::{RunMode, Scenario};
 use common::stats::{self, Percentiles};
@@ -283,13 +282,7 @@ pub fn run(opts: &RunOptions) -> Result<()> {
     let _guards = ports.attach(&ws)?;
 
     let csv_path = out.join("controller.csv");
-    let mut rec = Recorder::new(
-        BufWriter::new(
-            File::create(&csv_path).with_context(|| format!("create {}", csv_path.display()))?,
-        ),
-        ny,
-        nu,
-    )?;
+    let mut rec = Recorder::new(RowFile::create(&csv_path)?, ny, nu)?;
     std::fs::write(out.join(".ready-controller"), b"ready\n").context("write ready file")?;
     tracing::info!("ready");
 
@@ -315,7 +308,7 @@ fn serve(
     rt: &mut Runtime,
     ports: &Ports,
     ws: &WaitSet<ipc::Service>,
-    rec: &mut Recorder<BufWriter<File>>,
+    rec: &mut Recorder<RowFile>,
     progress: &mut Progress,
     timing: &mut LoopTiming,
     lockstep: bool,

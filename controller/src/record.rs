@@ -1,5 +1,9 @@
 //! `controller.csv`: one row per fresh step, written and flushed as the step is answered.
 //!
+//! The process writes it through a [`common::record::RowFile`]: every flush commits whole
+//! rows, and a write error (full disk, read-only file system) is returned with the file
+//! named, which ends the controller with a non-zero exit.
+//!
 //! Header `seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,
 //! cost_offset,cost_avoid`, then `y_a0..`, `target0..` (ny each) and `u0..` (nu).
 
@@ -14,7 +18,7 @@ pub struct Recorder<W: std::io::Write> {
 }
 
 impl<W: std::io::Write> Recorder<W> {
-    /// Writes the header.
+    /// Writes the header and flushes it (an unwritable file fails here, before the run).
     pub fn new(mut w: W, ny: usize, nu: usize) -> std::io::Result<Self> {
         write!(
             w,
@@ -30,6 +34,7 @@ impl<W: std::io::Write> Recorder<W> {
             write!(w, ",u{i}")?;
         }
         writeln!(w)?;
+        w.flush()?;
         Ok(Recorder { w, ny, nu, rows: 0 })
     }
 
@@ -109,5 +114,21 @@ mod tests {
         let row = lines.next().unwrap();
         assert!(row.starts_with("3,0.750000,optimal,"), "{row}");
         assert_eq!(row.split(',').count(), h.split(',').count());
+    }
+
+    /// A full disk (the record a symlink to /dev/full): the error names the file.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn write_error_names_the_file() {
+        let dir = std::env::temp_dir().join(format!("ctrl-record-full-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("controller.csv");
+        std::os::unix::fs::symlink("/dev/full", &path).unwrap();
+        let file = common::record::RowFile::create(&path).unwrap();
+        let e = Recorder::new(file, 2, 2).err().expect("the header cannot be written");
+        assert_eq!(e.kind(), std::io::ErrorKind::StorageFull);
+        assert!(e.to_string().contains("controller.csv"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -132,7 +132,7 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunSummary> {
 
 /// Answers `s` (if it has a valid position) and publishes the set.
 fn publish(obstacles: &Sender<ObstacleTopic>, responder: &mut Responder, s: &State) -> Result<()> {
-    if let Some(set) = responder.answer(s) {
+    if let Some(set) = responder.answer(s)? {
         obstacles.send(&set)?;
     }
     Ok(())

@@ -2,15 +2,19 @@
 //! sets, records `obstacles.csv` (one row per distinct state answered:
 //! `seq,count,overflow,` then `cx,cy,cz,r` per reported sphere — variable-length rows)
 //! and writes `lidar_summary.json` ([`RunSummary`]).
+//!
+//! Each row is committed to the file as it is answered ([`RowFile`]): a `kill -9` leaves
+//! complete rows only, and a write error (full disk, read-only file system) ends the
+//! answer with an error naming `obstacles.csv`.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow};
 use common::Map;
 use common::msg::{ObstacleSet, State, monotonic_ns};
+use common::record::{RowFile, write_atomic};
 use common::scenario::{Scenario, SensorConfig};
 use common::stats::Percentiles;
 use serde::Serialize;
@@ -80,7 +84,7 @@ impl ScanTimes {
 pub struct Responder {
     sensor: Sensor,
     position_indices: [usize; 3],
-    csv: BufWriter<File>,
+    csv: RowFile,
     last: Option<ObstacleSet>,
     scan_us: Vec<f64>,
     summary: RunSummary,
@@ -99,10 +103,9 @@ impl Responder {
         std::fs::create_dir_all(out_dir)
             .with_context(|| format!("create output dir {}", out_dir.display()))?;
         let csv_path = out_dir.join("obstacles.csv");
-        let mut csv = BufWriter::new(
-            File::create(&csv_path).with_context(|| format!("create {}", csv_path.display()))?,
-        );
+        let mut csv = RowFile::create(&csv_path)?;
         writeln!(csv, "seq,count,overflow,cx,cy,cz,r")?;
+        csv.flush()?;
         let expected = (scenario.run.duration_s / scenario.controller.ts).ceil();
         let cap = if expected.is_finite() && expected > 0.0 {
             (expected as usize).min(10_000_000) + 16
@@ -152,14 +155,17 @@ impl Responder {
 
     /// The obstacle set answering `state` (scanned, or the cached one for a repeated `seq`);
     /// `None` if the state carries no valid position. `stamp_ns` is set to now.
-    pub fn answer(&mut self, state: &State) -> Option<ObstacleSet> {
+    ///
+    /// # Errors
+    /// The scan's row could not be written to `obstacles.csv` (the message names the file).
+    pub fn answer(&mut self, state: &State) -> std::io::Result<Option<ObstacleSet>> {
         if let Some(mut last) = self.last
             && last.seq == state.seq
         {
             self.summary.duplicates += 1;
             self.summary.published += 1;
             last.stamp_ns = monotonic_ns();
-            return Some(last);
+            return Ok(Some(last));
         }
         let p = match position_from_state(state, self.position_indices) {
             Ok(p) => p,
@@ -168,7 +174,7 @@ impl Responder {
                 if self.summary.rejected_states <= 10 {
                     tracing::warn!(seq = state.seq, "state rejected: {e}");
                 }
-                return None;
+                return Ok(None);
             }
         };
         let mut set = ObstacleSet::default();
@@ -186,11 +192,9 @@ impl Responder {
             s.overflow_scans += 1;
             s.overflow_total += st.overflow as u64;
         }
-        if let Err(e) = self.record(&set) {
-            tracing::warn!("cannot write obstacles.csv: {e}");
-        }
+        self.record(&set)?;
         self.last = Some(set);
-        Some(set)
+        Ok(Some(set))
     }
 
     fn record(&mut self, set: &ObstacleSet) -> std::io::Result<()> {
@@ -202,7 +206,9 @@ impl Responder {
                 o.center[0], o.center[1], o.center[2], o.radius
             )?;
         }
-        writeln!(self.csv)
+        writeln!(self.csv)?;
+        // One write per row: complete rows only, whatever ends the process.
+        self.csv.flush()
     }
 
     /// Marks that the run ended on a FINAL state.
@@ -210,13 +216,12 @@ impl Responder {
         self.summary.final_seen = true;
     }
 
-    /// Flushes `obstacles.csv`, writes `lidar_summary.json` into `out_dir`, returns the summary.
+    /// Writes `lidar_summary.json` into `out_dir` (atomically), returns the summary.
+    /// `obstacles.csv` needs no flush: every row was committed as it was answered.
     pub fn finish(mut self, out_dir: &Path) -> Result<RunSummary> {
-        self.csv.flush()?;
         self.summary.scan_time = ScanTimes::of(&self.scan_us);
         let path = out_dir.join("lidar_summary.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&self.summary)?)
-            .with_context(|| format!("write {}", path.display()))?;
+        write_atomic(&path, serde_json::to_string_pretty(&self.summary)?.as_bytes())?;
         Ok(self.summary)
     }
 }
@@ -237,13 +242,19 @@ mod tests {
         x[0] = -8.06;
         x[1] = -7.0;
         x[2] = 3.75; // 1.06 m from towerA
-        let a = r.answer(&State::new(4, 0, &x)).expect("answered");
+        let a = r
+            .answer(&State::new(4, 0, &x))
+            .expect("recorded")
+            .expect("answered");
         assert_eq!((a.seq, a.count), (4, 1));
-        let b = r.answer(&State::new(4, 0, &x)).expect("duplicate answered");
+        let b = r
+            .answer(&State::new(4, 0, &x))
+            .expect("recorded")
+            .expect("duplicate answered");
         assert_eq!(a.valid(), b.valid());
         x[1] = f64::NAN;
-        assert!(r.answer(&State::new(5, 0, &x)).is_none());
-        assert!(r.answer(&State::new(6, 0, &x[..2])).is_none());
+        assert!(r.answer(&State::new(5, 0, &x)).expect("no row").is_none());
+        assert!(r.answer(&State::new(6, 0, &x[..2])).expect("no row").is_none());
         let s = r.finish(&out).expect("summary");
         assert_eq!(
             (s.scans, s.duplicates, s.rejected_states, s.published),
@@ -251,6 +262,30 @@ mod tests {
         );
         let csv = std::fs::read_to_string(out.join("obstacles.csv")).expect("csv");
         assert_eq!(csv.lines().count(), 2);
+    }
+
+    /// `obstacles.csv` on a full disk (a symlink to /dev/full): the answer fails with
+    /// the file named, and no set is published for the unrecorded scan.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_full_disk_ends_the_answer_naming_obstacles_csv() {
+        let sc = Scenario::load(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/uav_cluttered.toml"),
+        )
+        .expect("scenario");
+        let out = std::env::temp_dir().join(format!("lidar-full-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        std::fs::create_dir_all(&out).expect("out dir");
+        std::os::unix::fs::symlink("/dev/full", out.join("obstacles.csv")).expect("symlink");
+        let e = match Responder::new(&sc, &out) {
+            Err(e) => e.to_string(),
+            Ok(mut r) => r
+                .answer(&State::new(0, 0, &sc.plant.x0))
+                .expect_err("a full disk must fail")
+                .to_string(),
+        };
+        assert!(e.contains("obstacles.csv") && e.contains("space"), "{e}");
+        let _ = std::fs::remove_dir_all(&out);
     }
 
     #[test]

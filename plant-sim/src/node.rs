@@ -14,13 +14,13 @@
 //! the last state) and counts the extra expirations as overruns. Tick lateness
 //! against the grid is recorded as jitter.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::io::Write;
+use std::path::PathBuf;
 use std::time::Duration;
 
 use common::Scenario;
 use common::msg::{Input, State, monotonic_ns};
+use common::record::{RowFile, write_atomic};
 use common::rt::TimerFd;
 use common::scenario::{ModelKind, RunMode};
 use common::stats::Percentiles;
@@ -295,11 +295,6 @@ pub fn summarize(sc: &Scenario, sim: &Simulator, stats: &LoopStats) -> PlantSumm
     }
 }
 
-fn create_file(dir: &Path, name: &str) -> Result<File, RunError> {
-    File::create(dir.join(name))
-        .map_err(|e| RunError::Other(format!("cannot create {}: {e}", dir.join(name).display())))
-}
-
 /// The plant process: opens the channels, runs the configured mode to the end and
 /// writes `trajectory.csv` and `plant_summary.json` into `opts.out_dir`.
 /// A diverged state ends the run early and is returned as an error after the records are written.
@@ -307,8 +302,8 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> Result<PlantSummary, RunError> {
     std::fs::create_dir_all(&opts.out_dir)
         .map_err(|e| RunError::Other(format!("cannot create {}: {e}", opts.out_dir.display())))?;
     let mut sim = Simulator::from_scenario(sc)?;
-    let file = create_file(&opts.out_dir, "trajectory.csv")?;
-    let mut rec = TrajectoryWriter::new(BufWriter::new(file), sim.nx(), sim.nu())?;
+    let file = RowFile::create(opts.out_dir.join("trajectory.csv"))?;
+    let mut rec = TrajectoryWriter::new(file, sim.nx(), sim.nu())?;
     let ports = Ports::open(&opts.prefix)?;
     tracing::info!(
         prefix = %opts.prefix,
@@ -336,13 +331,16 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> Result<PlantSummary, RunError> {
                 ..Default::default()
             };
             let s = summarize(sc, &sim, &st);
-            let _ = std::fs::write(opts.out_dir.join("plant_summary.json"), s.to_json());
+            let _ = write_atomic(&opts.out_dir.join("plant_summary.json"), s.to_json().as_bytes());
             return Err(e);
         }
     };
     flushed?;
     let summary = summarize(sc, &sim, &stats);
-    std::fs::write(opts.out_dir.join("plant_summary.json"), summary.to_json())?;
+    write_atomic(
+        &opts.out_dir.join("plant_summary.json"),
+        summary.to_json().as_bytes(),
+    )?;
     tracing::info!(
         steps = summary.counters.steps,
         misses = summary.counters.misses,

@@ -6,6 +6,10 @@
 //! interior RK4 substep points of the interval that follows, with the same input.
 //! The final sample has empty input columns. Numbers use Rust's shortest
 //! round-trip formatting, so the file is bit-exact.
+//!
+//! The process writes through a [`common::record::RowFile`] and flushes once per
+//! sample (its row and its substep rows): a crash leaves complete rows only, and a
+//! write error returns with the file named, which ends the plant with a non-zero exit.
 
 use std::fmt::Write as _;
 use std::io::{self, Write};
@@ -24,7 +28,7 @@ pub struct TrajectoryWriter<W: Write> {
 }
 
 impl<W: Write> TrajectoryWriter<W> {
-    /// Wraps `out` and writes the header.
+    /// Wraps `out`, writes the header and flushes it (an unwritable file fails here).
     pub fn new(mut out: W, nx: usize, nu: usize) -> io::Result<Self> {
         let mut h = String::from("t,kind,seq");
         for i in 0..nx {
@@ -35,6 +39,7 @@ impl<W: Write> TrajectoryWriter<W> {
         }
         h.push_str(",input_seq,flags,latency_us\n");
         out.write_all(h.as_bytes())?;
+        out.flush()?;
         Ok(TrajectoryWriter {
             out,
             nx,
@@ -152,5 +157,50 @@ impl PlantSummary {
     /// Pretty JSON.
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::record::RowFile;
+
+    /// A full disk (`trajectory.csv` a symlink to /dev/full): the error names the file.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn write_error_names_the_file() {
+        let dir = std::env::temp_dir().join(format!("plant-record-full-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("trajectory.csv");
+        std::os::unix::fs::symlink("/dev/full", &path).expect("symlink");
+        let file = RowFile::create(&path).expect("open");
+        let e = TrajectoryWriter::new(file, 2, 1)
+            .err()
+            .expect("the header cannot be written");
+        assert_eq!(e.kind(), io::ErrorKind::StorageFull);
+        assert!(e.to_string().contains("trajectory.csv"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Rows reach the file once per flush, whole.
+    #[test]
+    fn rows_are_committed_at_flush() {
+        let dir = std::env::temp_dir().join(format!("plant-record-rows-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("trajectory.csv");
+        let mut w = TrajectoryWriter::new(RowFile::create(&path).expect("create"), 1, 1)
+            .expect("header");
+        w.row(0.0, "sample", 0, &[1.0], Some(&[0.5]), Some(0), 0, Some(1.0))
+            .expect("row");
+        assert_eq!(
+            std::fs::read_to_string(&path).expect("read").lines().count(),
+            1
+        );
+        w.flush().expect("flush");
+        let text = std::fs::read_to_string(&path).expect("read");
+        assert_eq!(text, "t,kind,seq,x0,u0,input_seq,flags,latency_us\n0,sample,0,1,0.5,0,0,1.0\n");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -6,10 +6,12 @@
 //! processes have exited.
 //!
 //! * [`records`] — reading the CSV records;
-//! * [`safety`] — the true geometry a run is judged against;
+//! * [`safety`] — the true geometry a run is judged against ([`nearest`]: the exact
+//!   nearest-distance query it uses for the plate boundary);
 //! * [`summary`] — the keys of `summary.json` ([`summary::summarize`]);
 //! * [`plots`] — the PNG figures ([`plots::write_plots`]).
 
+pub mod nearest;
 pub mod plots;
 pub mod records;
 pub mod safety;

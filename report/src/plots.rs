@@ -341,7 +341,8 @@ fn draw_artificial_output(
     Ok(())
 }
 
-/// `errors.png`: |y_i − y_t,i| against time.
+/// `errors.png`: |y_i − y_t,i| against time. One pass over the samples; the target in
+/// force is looked up by seq ([`Targets`]), so the cost is O(n log n) in the run length.
 fn errors_png(
     path: &Path,
     model: &dyn Model,
@@ -351,28 +352,35 @@ fn errors_png(
     let ny = model.ny();
     let root = BitMapBackend::new(path, (1000, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(e)?;
-    let mut series = Vec::new();
-    for k in 0..ny {
-        let pts: Vec<(f64, f64)> = samples
-            .iter()
-            .filter_map(|r| {
-                let c = ctrl
-                    .iter()
-                    .rev()
-                    .find(|c| c.seq <= r.seq)
-                    .or(ctrl.first())?;
-                let mut yy = vec![0.0; ny];
-                model.output(&r.x, &r.u, &mut yy);
-                c.target.get(k).map(|t| (r.t, (yy[k] - t).abs()))
-            })
-            .collect();
-        series.push((
-            format!("|e_{}|", k + 1),
-            pts,
-            false,
-            COLORS[k % COLORS.len()],
-        ));
+    // The target of the last step at or before the sample, else the first step's.
+    let mut by_seq: std::collections::BTreeMap<u64, &[f64]> = std::collections::BTreeMap::new();
+    for c in ctrl {
+        by_seq.insert(c.seq, &c.target);
     }
+    let first = ctrl.first().map(|c| c.target.as_slice());
+    let mut pts: Vec<Vec<(f64, f64)>> = vec![Vec::with_capacity(samples.len()); ny];
+    let mut yy = vec![0.0; ny];
+    for r in samples {
+        let Some(target) = by_seq
+            .range(..=r.seq)
+            .next_back()
+            .map(|(_, t)| *t)
+            .or(first)
+        else {
+            continue;
+        };
+        model.output(&r.x, &r.u, &mut yy);
+        for (k, p) in pts.iter_mut().enumerate() {
+            if let Some(t) = target.get(k) {
+                p.push((r.t, (yy[k] - t).abs()));
+            }
+        }
+    }
+    let series: Vec<Series> = pts
+        .into_iter()
+        .enumerate()
+        .map(|(k, p)| (format!("|e_{}|", k + 1), p, false, COLORS[k % COLORS.len()]))
+        .collect();
     time_panel(&root, "absolute tracking error", "|y − y_t|", &series)?;
     root.present().map_err(e)?;
     Ok(())

@@ -2,6 +2,7 @@
 //! (controller telemetry). Columns are found by name; a torn last line (after a
 //! crash) ends the read, a missing number reads as NaN.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
@@ -153,5 +154,42 @@ pub fn input_or_last(u: &[f64], last: &mut Vec<f64>) -> Vec<f64> {
         last.clone()
     } else {
         vec![0.0; u.len()]
+    }
+}
+
+/// The target in force at each state seq: set by the controller step of the greatest
+/// seq ≤ it (set-points can change during a run). Built once, queried in O(log n), so a
+/// pass over the samples stays O(n log n) in the run length.
+#[derive(Debug, Clone, Default)]
+pub struct Targets {
+    by_seq: BTreeMap<u64, Vec<f64>>,
+}
+
+impl Targets {
+    /// The targets of the controller rows that carry at least `ny` target entries.
+    pub fn new(ctrl: &[CtrlRow], ny: usize) -> Targets {
+        let mut by_seq = BTreeMap::new();
+        for c in ctrl.iter().filter(|c| c.target.len() >= ny) {
+            by_seq.insert(c.seq, c.target[..ny].to_vec());
+        }
+        Targets { by_seq }
+    }
+
+    /// The target in force at `seq`; `None` before the first step.
+    pub fn at(&self, seq: u64) -> Option<&[f64]> {
+        self.by_seq
+            .range(..=seq)
+            .next_back()
+            .map(|(_, v)| v.as_slice())
+    }
+
+    /// The target of the smallest seq (the first one in force).
+    pub fn first(&self) -> Option<&[f64]> {
+        self.by_seq.values().next().map(Vec::as_slice)
+    }
+
+    /// The target of the greatest seq (the last one in force).
+    pub fn last(&self) -> Option<&[f64]> {
+        self.by_seq.values().next_back().map(Vec::as_slice)
     }
 }

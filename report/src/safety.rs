@@ -1,10 +1,17 @@
-//! The true geometry a run is judged against: the map's boxes for the UAV (every
-//! sample and every RK4 substep), the true plate Y1∪Y2 (margin 0) for
+//! The true geometry a run is judged against: the map's obstacles and its bounds for
+//! the UAV (every sample and every RK4 substep), the true plate Y1∪Y2 (margin 0) for
 //! `keep_in_ellipses` regions, or the scenario's static keep-out regions.
+//!
+//! Leaving the plate is a negative [`Safety::clearance`] (a collision, like touching an
+//! obstacle). Leaving the map's bounds box (its walls, ceiling, or the floor at
+//! `bounds.min[2]`) is [`Safety::bounds_clearance`]: only a crossing counts, so flying
+//! at or resting on the floor (z = min) is inside.
 
 use anyhow::Result;
 use common::Map;
 use common::scenario::{Region, Scenario};
+
+use crate::nearest::PointGrid;
 
 /// A static keep-out box: (centre, half extents, rotation rows box → world).
 pub type StaticBox = (Vec<f64>, Vec<f64>, Vec<Vec<f64>>);
@@ -28,6 +35,8 @@ pub enum Safety {
         shapes: Vec<[[f64; 2]; 2]>,
         /// Boundary points of the union.
         boundary: Vec<[f64; 2]>,
+        /// The same points, bucketed for the nearest-distance query.
+        grid: PointGrid,
     },
     /// Keep out of static regions (spheres and boxes) on the avoidance outputs.
     KeepOut {
@@ -84,11 +93,13 @@ impl Safety {
                         }
                     }
                 }
+                let grid = PointGrid::new(&boundary);
                 return Ok(Safety::Plate {
                     outs,
                     center: c,
                     shapes,
                     boundary,
+                    grid,
                 });
             }
         }
@@ -135,15 +146,13 @@ impl Safety {
                 outs,
                 center,
                 shapes,
-                boundary,
+                grid,
+                ..
             } => {
                 let p = [y[outs[0]], y[outs[1]]];
                 let d = [p[0] - center[0], p[1] - center[1]];
                 let inside = shapes.iter().any(|e| ellipse_level(e, d) <= 1.0);
-                let dist = boundary
-                    .iter()
-                    .map(|b| ((b[0] - p[0]).powi(2) + (b[1] - p[1]).powi(2)).sqrt())
-                    .fold(f64::INFINITY, f64::min);
+                let dist = grid.nearest_distance(p);
                 if inside { dist } else { -dist }
             }
             Safety::KeepOut {
@@ -176,5 +185,23 @@ impl Safety {
             }
             Safety::None => f64::INFINITY,
         }
+    }
+
+    /// Signed distance outside the map's bounds box, m: negative (minus the distance to
+    /// the box) once the position has crossed a wall, the ceiling or the floor; +∞ inside
+    /// or on the box, and for geometries without bounds.
+    pub fn bounds_clearance(&self, x: &[f64]) -> f64 {
+        let Safety::Map { map, pos } = self else {
+            return f64::INFINITY;
+        };
+        let b = &map.bounds;
+        let out: f64 = (0..3)
+            .map(|k| {
+                let v = x[pos[k]];
+                (b.min[k] - v).max(v - b.max[k]).max(0.0).powi(2)
+            })
+            .sum::<f64>()
+            .sqrt();
+        if out > 0.0 { -out } else { f64::INFINITY }
     }
 }

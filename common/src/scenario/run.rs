@@ -50,6 +50,12 @@ pub struct RunConfig {
     /// Maximum restarts per process under `on_failure`. Default 3.
     #[serde(default = "d_max_restarts")]
     pub max_restarts: u32,
+    /// The run must reach its target: `summary.json` is `ok` only if the output arrived
+    /// (‖y − y_t‖ < 0.05 held for 2 s). Default false: a run that does not arrive (an
+    /// unreachable target, a run shorter than the transit) is reported with
+    /// `arrived: false` among the reasons, and `ok` is not affected.
+    #[serde(default)]
+    pub expect_arrival: bool,
 }
 
 fn d_lockstep_timeout() -> f64 {

@@ -1,14 +1,15 @@
 //! `tmpc-report`: writes `summary.json` and the pictures of a finished run (see the
 //! `report` library). The supervisor calls it after all processes have exited,
-//! passing their exit codes; the exit status is 0 if the run is ok, 1 if not, 2 on error.
+//! passing their exit codes; the exit status is 0 if the run is ok, 1 if not, 2 on error
+//! (including a `summary.json` that cannot be written). A closed stdout is not an error.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use report::records::{read_controller, read_trajectory};
-use report::summary::{ProcessStatus, summarize};
+use common::record::write_atomic;
+use report::summary::{ProcessStatus, Records, summarize_records};
 
 /// Turn a finished run's records into summary.json and pictures.
 ///
@@ -17,7 +18,11 @@ use report::summary::{ProcessStatus, summarize};
 /// against the true geometry, deadline misses, fallbacks, timing percentiles, process
 /// exit codes; `ok` and its reasons) and trajectory.png, errors.png, inputs.png and
 /// (with a sensor) obstacles.png. Prints the summary; exits 0 if the run is ok, 1 if
-/// not, 2 on error.
+/// not, 2 on error (summary.json not written, with the file named).
+///
+/// ok: every process started and exited 0, the records reach the scenario's duration,
+/// no deadline miss, no collision and nothing out of bounds (safe), and the target
+/// reached if the scenario sets run.expect_arrival.
 #[derive(Parser, Debug)]
 #[command(name = "tmpc-report", version)]
 struct Args {
@@ -27,41 +32,27 @@ struct Args {
     /// Output dir of the run (holds trajectory.csv, controller.csv, ...).
     #[arg(long)]
     out: PathBuf,
-    /// Process exit statuses as NAME=CODE (repeatable).
-    #[arg(long = "process", value_parser = parse_proc)]
+    /// Process exit status as NAME=CODE, NAME#N=CODE for the N-th restarted instance, or
+    /// NAME=never_started (repeatable).
+    #[arg(long = "process", value_name = "NAME=CODE", value_parser = ProcessStatus::parse)]
     processes: Vec<ProcessStatus>,
     /// Skip the pictures.
     #[arg(long)]
     no_plots: bool,
 }
 
-fn parse_proc(s: &str) -> Result<ProcessStatus, String> {
-    let (name, code) = s
-        .split_once('=')
-        .ok_or_else(|| format!("expected NAME=CODE, got `{s}`"))?;
-    let code = code
-        .parse()
-        .map_err(|_| format!("bad exit code in `{s}`"))?;
-    Ok(ProcessStatus {
-        name: name.to_string(),
-        code,
-    })
-}
-
 fn run(a: Args) -> Result<bool> {
     let s = common::Scenario::load(&a.scenario)?;
-    let mut summary = summarize(&s, &a.out, &a.processes)?;
+    let rec = Records::read(&a.out);
+    let mut summary = summarize_records(&s, &a.out, &a.processes, &rec)?;
     if !a.no_plots {
-        let traj = read_trajectory(&a.out.join("trajectory.csv")).unwrap_or_default();
-        let ctrl = read_controller(&a.out.join("controller.csv")).unwrap_or_default();
-        if let Err(e) = report::plots::write_plots(&s, &a.out, &traj, &ctrl) {
+        if let Err(e) = report::plots::write_plots(&s, &a.out, &rec.traj, &rec.ctrl) {
             summary.reasons.push(format!("pictures not written: {e:#}"));
         }
     }
-    let path = a.out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
-        .with_context(|| format!("write {}", path.display()))?;
-    println!("{}", serde_json::to_string_pretty(&summary)?);
+    let text = serde_json::to_string_pretty(&summary)? + "\n";
+    write_atomic(&a.out.join("summary.json"), text.as_bytes())?;
+    common::console::print(&text).context("write the summary to stdout")?;
     Ok(summary.ok)
 }
 
