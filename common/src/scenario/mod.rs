@@ -14,8 +14,8 @@
 //! Units are SI throughout: seconds, metres, radians, newtons, kilograms.
 //!
 //! Each section's types live in their own submodule (`run`, `plant`, `controller`
-//! with `avoidance` and `solver`, `sensor`), the checks in `validate`; every type
-//! is re-exported here.
+//! with `avoidance` and `solver`, `sensor`), the checks in `validate`, the resource
+//! limits and estimates in [`limits`]; every type is re-exported here.
 
 use std::path::{Path, PathBuf};
 
@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 mod avoidance;
 mod controller;
+pub mod limits;
 mod plant;
 mod run;
 mod sensor;

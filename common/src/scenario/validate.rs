@@ -3,6 +3,10 @@
 
 use serde::Serialize;
 
+use super::limits::{
+    MAX_LOCKSTEP_TIMEOUT_MS, MAX_SENSOR_RATE_HZ, MAX_SUBSTEPS, MAX_TS_S, MEMORY_CAP_BYTES,
+    MIN_QP_ITERATIONS, MIN_SENSOR_RATE_HZ, MIN_TS_S,
+};
 use super::{
     ControllerConfig, ModelKind, PlantConfig, Region, RunMode, Scenario, ScenarioError,
     SolverConfig, TimeDomain, Weight,
@@ -186,12 +190,65 @@ impl Scenario {
         self.validate_plant()?;
         self.validate_controller()?;
         self.validate_sensor()?;
-        Ok(())
+        self.validate_resources()
     }
 
     fn validate_run(&self) -> Res {
         check_pos("run.duration_s", self.run.duration_s)?;
         check_pos("run.lockstep_timeout_ms", self.run.lockstep_timeout_ms)?;
+        if self.run.lockstep_timeout_ms > MAX_LOCKSTEP_TIMEOUT_MS {
+            return Err(invalid(
+                "run.lockstep_timeout_ms",
+                format!("{:?}", self.run.lockstep_timeout_ms),
+                format!("must not exceed {MAX_LOCKSTEP_TIMEOUT_MS} ms (10 min)"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Memory and time the run needs (see [`super::limits`]): the per-sample records of
+    /// `run.duration_s` and the QP of `controller.horizon`.
+    fn validate_resources(&self) -> Res {
+        let samples = self.samples();
+        let per = self.bytes_per_sample();
+        if samples * per > MEMORY_CAP_BYTES {
+            return Err(invalid(
+                "run.duration_s",
+                format!("{:?}", self.run.duration_s),
+                format!(
+                    "{samples:.3e} samples of Ts = {} s need ≈ {:.3e} bytes at {per} bytes per                      sample, over the memory cap of {MEMORY_CAP_BYTES:.3e} bytes: at most {:.0} s",
+                    self.controller.ts,
+                    samples * per,
+                    (MEMORY_CAP_BYTES / per - 1.0).floor() * self.controller.ts
+                ),
+            ));
+        }
+        let qp = self.qp_estimate();
+        let n = self.controller.horizon;
+        if qp.memory_bytes > MEMORY_CAP_BYTES {
+            return Err(invalid(
+                "controller.horizon",
+                n,
+                format!(
+                    "the QP (nz = {}, {} rows per stage) needs ≈ {:.3e} bytes, over the memory                      cap of {MEMORY_CAP_BYTES:.3e} bytes",
+                    qp.nz, qp.rows_per_stage, qp.memory_bytes
+                ),
+            ));
+        }
+        let budget = self.controller.budget_s();
+        if MIN_QP_ITERATIONS * qp.iteration_s > budget {
+            return Err(invalid(
+                "controller.horizon",
+                n,
+                format!(
+                    "one QP iteration (nz = {}, {} rows per stage) takes ≈ {:.2} ms; the step                      budget of {:.2} ms (controller.budget_ms) holds fewer than                      {MIN_QP_ITERATIONS} iterations, so no step could finish its QP",
+                    qp.nz,
+                    qp.rows_per_stage,
+                    qp.iteration_s * 1e3,
+                    budget * 1e3
+                ),
+            ));
+        }
         Ok(())
     }
 
@@ -222,11 +279,13 @@ impl Scenario {
         }
         check_len("plant.x0", &p.x0, nx)?;
         check_finite_vec("plant.x0", &p.x0)?;
-        if p.substeps == 0 || p.substeps > 10_000 {
+        if p.substeps == 0 || p.substeps > MAX_SUBSTEPS {
             return Err(invalid(
                 "plant.substeps",
                 p.substeps,
-                "must be in 1..=10000",
+                format!(
+                    "must be in 1..={MAX_SUBSTEPS} (each substep is a row of trajectory.csv)"
+                ),
             ));
         }
         validate_model_params(p)?;
@@ -268,6 +327,13 @@ impl Scenario {
         let (nx, nu, ny) = self.plant.dims();
         let c = &self.controller;
         check_pos("controller.ts", c.ts)?;
+        if !(MIN_TS_S..=MAX_TS_S).contains(&c.ts) {
+            return Err(invalid(
+                "controller.ts",
+                format!("{:?}", c.ts),
+                format!("must lie in [{MIN_TS_S}, {MAX_TS_S}] s"),
+            ));
+        }
         if c.horizon == 0 {
             return Err(invalid("controller.horizon", c.horizon, "N must be ≥ 1"));
         }
@@ -346,6 +412,24 @@ impl Scenario {
         check_pos("sensor.range", s.range)?;
         check_pos("sensor.sphere_radius", s.sphere_radius)?;
         check_pos("sensor.rate_hz", s.rate_hz)?;
+        if !(MIN_SENSOR_RATE_HZ..=MAX_SENSOR_RATE_HZ).contains(&s.rate_hz) {
+            return Err(invalid(
+                "sensor.rate_hz",
+                format!("{:?}", s.rate_hz),
+                format!("must lie in [{MIN_SENSOR_RATE_HZ}, {MAX_SENSOR_RATE_HZ}] Hz"),
+            ));
+        }
+        if self.sensor_too_slow(s.rate_hz) {
+            let c = &self.controller;
+            return Err(invalid(
+                "sensor.rate_hz",
+                format!("{:?}", s.rate_hz),
+                format!(
+                    "in realtime mode must be ≥ 1 / (controller.obstacle_staleness_limit · Ts)                      = {:.3} Hz, or every obstacle set is stale on arrival",
+                    1.0 / (c.obstacle_staleness_limit as f64 * c.ts)
+                ),
+            ));
+        }
         for (i, p) in s.position_indices.iter().enumerate() {
             if *p >= nx {
                 return Err(invalid(
