@@ -84,16 +84,24 @@ fn init_logs(iox_default: LogLevel) {
     set_log_level_from_env_or(iox_default);
 }
 
+/// `--check`: the validation, the design report and the warnings (records estimated
+/// above the warning size) on stdout. A closed stdout (`| head -1`) is not an error.
 fn check(path: &Path) -> Result<()> {
     let s = Scenario::load(path)?;
     let report = controller::control::check_scenario(&s)?;
-    println!("OK {}", path.display());
     let mode = match s.run.mode {
         RunMode::Lockstep => "lockstep",
         RunMode::Realtime => "realtime",
     };
-    println!("run: mode={mode} ts={} s", s.controller.ts);
-    println!("{report}");
+    let mut text = format!(
+        "OK {}\nrun: mode={mode} ts={} s\n{report}\n",
+        path.display(),
+        s.controller.ts
+    );
+    for w in s.warnings() {
+        text.push_str(&format!("warning: {w}\n"));
+    }
+    common::console::print(&text).context("write to stdout")?;
     Ok(())
 }
 

@@ -114,7 +114,7 @@ pub fn send_setpoint(prefix: &str, y: &[f64]) -> Result<()> {
     tx.send(&sp)?;
     // Keep the port alive briefly so the sample is surely delivered.
     std::thread::sleep(Duration::from_millis(100));
-    println!("sent set-point {y:?} to {}", tx.name());
+    common::console::println(&format!("sent set-point {y:?} to {}", tx.name()))?;
     Ok(())
 }
 
@@ -131,7 +131,9 @@ pub fn cleanup() -> Result<()> {
         }
         CallbackProgression::Continue
     });
-    println!("iceoryx2 cleanup: {dead} dead nodes, {cleaned} cleaned");
+    common::console::println(&format!(
+        "iceoryx2 cleanup: {dead} dead nodes, {cleaned} cleaned"
+    ))?;
     Ok(())
 }
 

@@ -126,7 +126,9 @@ mod tests {
         let path = dir.join("controller.csv");
         std::os::unix::fs::symlink("/dev/full", &path).unwrap();
         let file = common::record::RowFile::create(&path).unwrap();
-        let e = Recorder::new(file, 2, 2).err().expect("the header cannot be written");
+        let e = Recorder::new(file, 2, 2)
+            .err()
+            .expect("the header cannot be written");
         assert_eq!(e.kind(), std::io::ErrorKind::StorageFull);
         assert!(e.to_string().contains("controller.csv"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);

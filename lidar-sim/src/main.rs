@@ -48,10 +48,14 @@ fn main() -> ExitCode {
     };
     if cli.check {
         return match check(&scenario) {
-            Ok(()) => {
-                println!("OK {}", scenario.name());
-                ExitCode::SUCCESS
-            }
+            // A closed stdout (`| head -1`) is not an error; any other write error is.
+            Ok(()) => match common::console::println(&format!("OK {}", scenario.name())) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("stdout: {e}");
+                    ExitCode::from(2)
+                }
+            },
             Err(e) => {
                 eprintln!("{e:#}");
                 ExitCode::from(2)

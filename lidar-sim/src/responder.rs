@@ -221,7 +221,10 @@ impl Responder {
     pub fn finish(mut self, out_dir: &Path) -> Result<RunSummary> {
         self.summary.scan_time = ScanTimes::of(&self.scan_us);
         let path = out_dir.join("lidar_summary.json");
-        write_atomic(&path, serde_json::to_string_pretty(&self.summary)?.as_bytes())?;
+        write_atomic(
+            &path,
+            serde_json::to_string_pretty(&self.summary)?.as_bytes(),
+        )?;
         Ok(self.summary)
     }
 }
@@ -254,7 +257,11 @@ mod tests {
         assert_eq!(a.valid(), b.valid());
         x[1] = f64::NAN;
         assert!(r.answer(&State::new(5, 0, &x)).expect("no row").is_none());
-        assert!(r.answer(&State::new(6, 0, &x[..2])).expect("no row").is_none());
+        assert!(
+            r.answer(&State::new(6, 0, &x[..2]))
+                .expect("no row")
+                .is_none()
+        );
         let s = r.finish(&out).expect("summary");
         assert_eq!(
             (s.scans, s.duplicates, s.rejected_states, s.published),

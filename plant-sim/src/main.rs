@@ -53,7 +53,14 @@ fn main() -> ExitCode {
             eprintln!("error: {e}");
             return ExitCode::from(2);
         }
-        println!("OK {}", cli.scenario.display());
+        for w in sc.warnings() {
+            eprintln!("warning: {w}");
+        }
+        // A closed stdout (`| head -1`) is not an error; any other write error is.
+        if let Err(e) = common::console::println(&format!("OK {}", cli.scenario.display())) {
+            eprintln!("error: stdout: {e}");
+            return ExitCode::from(2);
+        }
         return ExitCode::SUCCESS;
     }
     set_log_level_from_env_or(LogLevel::Warn);

@@ -331,7 +331,10 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> Result<PlantSummary, RunError> {
                 ..Default::default()
             };
             let s = summarize(sc, &sim, &st);
-            let _ = write_atomic(&opts.out_dir.join("plant_summary.json"), s.to_json().as_bytes());
+            let _ = write_atomic(
+                &opts.out_dir.join("plant_summary.json"),
+                s.to_json().as_bytes(),
+            );
             return Err(e);
         }
     };

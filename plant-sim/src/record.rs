@@ -190,17 +190,32 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("temp dir");
         let path = dir.join("trajectory.csv");
-        let mut w = TrajectoryWriter::new(RowFile::create(&path).expect("create"), 1, 1)
-            .expect("header");
-        w.row(0.0, "sample", 0, &[1.0], Some(&[0.5]), Some(0), 0, Some(1.0))
-            .expect("row");
+        let mut w =
+            TrajectoryWriter::new(RowFile::create(&path).expect("create"), 1, 1).expect("header");
+        w.row(
+            0.0,
+            "sample",
+            0,
+            &[1.0],
+            Some(&[0.5]),
+            Some(0),
+            0,
+            Some(1.0),
+        )
+        .expect("row");
         assert_eq!(
-            std::fs::read_to_string(&path).expect("read").lines().count(),
+            std::fs::read_to_string(&path)
+                .expect("read")
+                .lines()
+                .count(),
             1
         );
         w.flush().expect("flush");
         let text = std::fs::read_to_string(&path).expect("read");
-        assert_eq!(text, "t,kind,seq,x0,u0,input_seq,flags,latency_us\n0,sample,0,1,0.5,0,0,1.0\n");
+        assert_eq!(
+            text,
+            "t,kind,seq,x0,u0,input_seq,flags,latency_us\n0,sample,0,1,0.5,0,0,1.0\n"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

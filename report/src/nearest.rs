@@ -161,6 +161,9 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             assert_eq!(g.nearest_distance(q), brute, "{q:?}");
         }
-        assert_eq!(PointGrid::new(&[]).nearest_distance([0.0, 0.0]), f64::INFINITY);
+        assert_eq!(
+            PointGrid::new(&[]).nearest_distance([0.0, 0.0]),
+            f64::INFINITY
+        );
     }
 }

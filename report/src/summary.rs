@@ -16,9 +16,7 @@ use serde::Serialize;
 
 use models::Model;
 
-use crate::records::{
-    CtrlRow, Targets, TrajRow, input_or_last, read_controller, read_trajectory,
-};
+use crate::records::{CtrlRow, Targets, TrajRow, input_or_last, read_controller, read_trajectory};
 use crate::safety::Safety;
 
 /// Exit status of one process, as reported by the supervisor (`--process NAME=CODE`,
@@ -40,12 +38,13 @@ impl ProcessStatus {
             .split_once('=')
             .filter(|(n, _)| !n.is_empty())
             .ok_or_else(|| format!("expected NAME=CODE or NAME=never_started, got `{s}`"))?;
-        let code = match code {
-            "never_started" => None,
-            c => Some(c.parse().map_err(|_| {
-                format!("bad exit code in `{s}` (an integer or `never_started`)")
-            })?),
-        };
+        let code =
+            match code {
+                "never_started" => None,
+                c => Some(c.parse().map_err(|_| {
+                    format!("bad exit code in `{s}` (an integer or `never_started`)")
+                })?),
+            };
         Ok(ProcessStatus {
             name: name.to_string(),
             started: code.is_some(),
@@ -371,10 +370,15 @@ pub fn summarize_records(
     });
     let deadline_misses = count(&plant, "misses");
     if deadline_misses > 0 {
-        reasons.push(format!("{deadline_misses} deadline misses (plant held an input)"));
+        reasons.push(format!(
+            "{deadline_misses} deadline misses (plant held an input)"
+        ));
     }
     if clear.collisions > 0 {
-        reasons.push(format!("{} samples/substeps in collision", clear.collisions));
+        reasons.push(format!(
+            "{} samples/substeps in collision",
+            clear.collisions
+        ));
     }
     if clear.out_of_bounds > 0 {
         reasons.push(format!(
@@ -424,7 +428,9 @@ pub fn summarize_records(
     let notes = counter_notes(&summary);
     summary.reasons.extend(notes);
     if !arrived && !s.run.expect_arrival {
-        summary.reasons.push("target not reached (arrived: false)".into());
+        summary
+            .reasons
+            .push("target not reached (arrived: false)".into());
     }
     Ok(summary)
 }

@@ -77,7 +77,12 @@ impl Scenario {
         let c = &self.controller;
         let nz = nx + nu;
         let general = c.rows.as_ref().map_or(0, |r| r.h.len());
-        let avoid = c.avoidance.regions.len() + if self.sensor.is_some() { c.avoidance.max_sensed } else { 0 };
+        let avoid = c.avoidance.regions.len()
+            + if self.sensor.is_some() {
+                c.avoidance.max_sensed
+            } else {
+                0
+            };
         let m = 2 * nz + general + avoid;
         let (n, nzf, mf) = (c.horizon as f64, nz as f64, m as f64);
         QpEstimate {
@@ -94,8 +99,16 @@ impl Scenario {
     pub fn record_estimate_bytes(&self) -> f64 {
         let (nx, nu, ny) = self.plant.dims();
         let discrete = self.plant.model == ModelKind::Linear
-            && self.plant.linear.as_ref().is_some_and(|l| l.time == TimeDomain::Discrete);
-        let rows = if discrete { 1.0 } else { self.plant.substeps as f64 };
+            && self
+                .plant
+                .linear
+                .as_ref()
+                .is_some_and(|l| l.time == TimeDomain::Discrete);
+        let rows = if discrete {
+            1.0
+        } else {
+            self.plant.substeps as f64
+        };
         let traj = rows * (40.0 + 20.0 * (nx + nu) as f64);
         let ctrl = 130.0 + 12.0 * (2 * ny + nu) as f64;
         let obs = if self.sensor.is_some() {
@@ -158,7 +171,10 @@ mod tests {
 
     #[test]
     fn duration_beyond_the_memory_cap_is_rejected() {
-        let (f, m) = rejected("uav_cluttered", &[("duration_s = 130.0", "duration_s = 1e9")]);
+        let (f, m) = rejected(
+            "uav_cluttered",
+            &[("duration_s = 130.0", "duration_s = 1e9")],
+        );
         assert_eq!(f, "run.duration_s", "{m}");
         assert!(m.contains("1000000000") && m.contains("memory cap"), "{m}");
     }
@@ -181,7 +197,10 @@ mod tests {
         // The reference horizon fits with room: ≈ 0.7 ms per iteration against 40 ms.
         let s = Scenario::load(repo().join("scenarios/uav_cluttered.toml")).unwrap();
         let q = s.qp_estimate();
-        assert!(q.iteration_s * MIN_QP_ITERATIONS < s.controller.budget_s() / 10.0, "{q:?}");
+        assert!(
+            q.iteration_s * MIN_QP_ITERATIONS < s.controller.budget_s() / 10.0,
+            "{q:?}"
+        );
         assert!(q.memory_bytes < MEMORY_CAP_BYTES / 100.0, "{q:?}");
     }
 
@@ -200,7 +219,10 @@ mod tests {
                 &[("rate_hz = 100.0", &format!("rate_hz = {rate}"))],
             );
             assert_eq!(f, "sensor.rate_hz", "{m}");
-            assert!(m.contains(rate) || m.contains(&rate.replace("1e6", "1000000")), "{m}");
+            assert!(
+                m.contains(rate) || m.contains(&rate.replace("1e6", "1000000")),
+                "{m}"
+            );
         }
         // Realtime: 5 Hz is slower than 1 / (10 · 10 ms) = 10 Hz.
         let (f, m) = rejected(
@@ -233,6 +255,9 @@ mod tests {
         let est = s.record_estimate_bytes();
         assert!(est > RECORD_WARN_BYTES, "{est}");
         let w = s.warnings();
-        assert!(w.len() == 1 && w[0].contains("plant.substeps = 1000"), "{w:?}");
+        assert!(
+            w.len() == 1 && w[0].contains("plant.substeps = 1000"),
+            "{w:?}"
+        );
     }
 }

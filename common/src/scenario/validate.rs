@@ -216,7 +216,8 @@ impl Scenario {
                 "run.duration_s",
                 format!("{:?}", self.run.duration_s),
                 format!(
-                    "{samples:.3e} samples of Ts = {} s need ≈ {:.3e} bytes at {per} bytes per                      sample, over the memory cap of {MEMORY_CAP_BYTES:.3e} bytes: at most {:.0} s",
+                    "{samples:.3e} samples of Ts = {} s need ≈ {:.3e} bytes at {per} bytes per \
+                     sample, over the memory cap of {MEMORY_CAP_BYTES:.3e} bytes: at most {:.0} s",
                     self.controller.ts,
                     samples * per,
                     (MEMORY_CAP_BYTES / per - 1.0).floor() * self.controller.ts
@@ -230,7 +231,8 @@ impl Scenario {
                 "controller.horizon",
                 n,
                 format!(
-                    "the QP (nz = {}, {} rows per stage) needs ≈ {:.3e} bytes, over the memory                      cap of {MEMORY_CAP_BYTES:.3e} bytes",
+                    "the QP (nz = {}, {} rows per stage) needs ≈ {:.3e} bytes, over the memory \
+                     cap of {MEMORY_CAP_BYTES:.3e} bytes",
                     qp.nz, qp.rows_per_stage, qp.memory_bytes
                 ),
             ));
@@ -241,7 +243,9 @@ impl Scenario {
                 "controller.horizon",
                 n,
                 format!(
-                    "one QP iteration (nz = {}, {} rows per stage) takes ≈ {:.2} ms; the step                      budget of {:.2} ms (controller.budget_ms) holds fewer than                      {MIN_QP_ITERATIONS} iterations, so no step could finish its QP",
+                    "one QP iteration (nz = {}, {} rows per stage) takes ≈ {:.2} ms; the step \
+                     budget of {:.2} ms (controller.budget_ms) holds fewer than \
+                     {MIN_QP_ITERATIONS} iterations, so no step could finish its QP",
                     qp.nz,
                     qp.rows_per_stage,
                     qp.iteration_s * 1e3,
@@ -283,9 +287,7 @@ impl Scenario {
             return Err(invalid(
                 "plant.substeps",
                 p.substeps,
-                format!(
-                    "must be in 1..={MAX_SUBSTEPS} (each substep is a row of trajectory.csv)"
-                ),
+                format!("must be in 1..={MAX_SUBSTEPS} (each substep is a row of trajectory.csv)"),
             ));
         }
         validate_model_params(p)?;
@@ -425,7 +427,8 @@ impl Scenario {
                 "sensor.rate_hz",
                 format!("{:?}", s.rate_hz),
                 format!(
-                    "in realtime mode must be ≥ 1 / (controller.obstacle_staleness_limit · Ts)                      = {:.3} Hz, or every obstacle set is stale on arrival",
+                    "in realtime mode must be ≥ 1 / (controller.obstacle_staleness_limit · Ts) \
+                     = {:.3} Hz, or every obstacle set is stale on arrival",
                     1.0 / (c.obstacle_staleness_limit as f64 * c.ts)
                 ),
             ));
