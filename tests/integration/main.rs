@@ -4,5 +4,6 @@
 mod faults;
 mod ipc_bench;
 mod python_plant;
+mod records;
 mod support;
 mod system;
