@@ -1,7 +1,7 @@
 //! Standard output of the command-line tools, safe on a closed pipe.
 //!
 //! Rust ignores SIGPIPE, so writing to a pipe whose reader has gone (`tool | head -1`)
-//! returns `BrokenPipe`, on which `println!` panics. [`print`] treats it as the reader's
+//! returns `BrokenPipe`, on which `println!` panics. [`print()`] treats it as the reader's
 //! choice: the text is dropped and the tool goes on to exit with its usual status. Any
 //! other write error is returned.
 
@@ -16,7 +16,7 @@ pub fn print(text: &str) -> io::Result<()> {
     }
 }
 
-/// [`print`] with a newline appended.
+/// [`print()`] with a newline appended.
 pub fn println(text: &str) -> io::Result<()> {
     print(&format!("{text}\n"))
 }

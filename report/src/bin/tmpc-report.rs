@@ -45,10 +45,10 @@ fn run(a: Args) -> Result<bool> {
     let s = common::Scenario::load(&a.scenario)?;
     let rec = Records::read(&a.out);
     let mut summary = summarize_records(&s, &a.out, &a.processes, &rec)?;
-    if !a.no_plots {
-        if let Err(e) = report::plots::write_plots(&s, &a.out, &rec.traj, &rec.ctrl) {
-            summary.reasons.push(format!("pictures not written: {e:#}"));
-        }
+    if !a.no_plots
+        && let Err(e) = report::plots::write_plots(&s, &a.out, &rec.traj, &rec.ctrl)
+    {
+        summary.reasons.push(format!("pictures not written: {e:#}"));
     }
     let text = serde_json::to_string_pretty(&summary)? + "\n";
     write_atomic(&a.out.join("summary.json"), text.as_bytes())?;
