@@ -11,7 +11,8 @@ use anyhow::Result;
 use common::scenario::{RunMode, RunSettings, Scenario};
 
 /// Loads and validates `path`, designs the controller, and returns the scenario with
-/// the plain `--check` text (`OK <file>`, the run mode and Ts, the design report).
+/// the plain `--check` text (`OK <file>`, the run mode and Ts, the design report, and
+/// the warnings, e.g. records estimated above the warning size).
 pub fn check(path: &Path) -> Result<(Scenario, String)> {
     let s = Scenario::load(path)?;
     let report = crate::control::check_scenario(&s)?;
@@ -23,6 +24,9 @@ pub fn check(path: &Path) -> Result<(Scenario, String)> {
     let _ = writeln!(text, "OK {}", path.display());
     let _ = writeln!(text, "run: mode={mode} ts={} s", s.controller.ts);
     let _ = writeln!(text, "{report}");
+    for w in s.warnings() {
+        let _ = writeln!(text, "warning: {w}");
+    }
     Ok((s, text))
 }
 

@@ -87,12 +87,15 @@ fn init_logs(iox_default: LogLevel) {
     set_log_level_from_env_or(iox_default);
 }
 
+/// `--check [--json]`: the validation, the design report and the warnings on stdout. A
+/// closed stdout (`| head -1`) is not an error.
 fn check(path: &Path, json: bool) -> Result<()> {
-    if json {
-        println!("{}", controller::check::check_json(path)?);
+    let text = if json {
+        controller::check::check_json(path)? + "\n"
     } else {
-        print!("{}", controller::check::check(path)?.1);
-    }
+        controller::check::check(path)?.1
+    };
+    common::console::print(&text).context("write to stdout")?;
     Ok(())
 }
 

@@ -7,13 +7,12 @@
 //! use the newest and count its age), solve within the budget, publish the
 //! input, then the telemetry.
 
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use common::msg::{SetPoint, State, monotonic_ns};
+use common::record::RowFile;
 use common::rt;
 use common::scenario::{RunMode, Scenario};
 use common::stats::{self, Percentiles};
@@ -115,7 +114,7 @@ pub fn send_setpoint(prefix: &str, y: &[f64]) -> Result<()> {
     tx.send(&sp)?;
     // Keep the port alive briefly so the sample is surely delivered.
     std::thread::sleep(Duration::from_millis(100));
-    println!("sent set-point {y:?} to {}", tx.name());
+    common::console::println(&format!("sent set-point {y:?} to {}", tx.name()))?;
     Ok(())
 }
 
@@ -132,7 +131,9 @@ pub fn cleanup() -> Result<()> {
         }
         CallbackProgression::Continue
     });
-    println!("iceoryx2 cleanup: {dead} dead nodes, {cleaned} cleaned");
+    common::console::println(&format!(
+        "iceoryx2 cleanup: {dead} dead nodes, {cleaned} cleaned"
+    ))?;
     Ok(())
 }
 
@@ -287,13 +288,7 @@ pub fn run(opts: &RunOptions) -> Result<()> {
     let _guards = ports.attach(&ws)?;
 
     let csv_path = out.join("controller.csv");
-    let mut rec = Recorder::new(
-        BufWriter::new(
-            File::create(&csv_path).with_context(|| format!("create {}", csv_path.display()))?,
-        ),
-        ny,
-        nu,
-    )?;
+    let mut rec = Recorder::new(RowFile::create(&csv_path)?, ny, nu)?;
     std::fs::write(out.join(".ready-controller"), b"ready\n").context("write ready file")?;
     tracing::info!("ready");
 
@@ -319,7 +314,7 @@ fn serve(
     rt: &mut Runtime,
     ports: &Ports,
     ws: &WaitSet<ipc::Service>,
-    rec: &mut Recorder<BufWriter<File>>,
+    rec: &mut Recorder<RowFile>,
     progress: &mut Progress,
     timing: &mut LoopTiming,
     lockstep: bool,

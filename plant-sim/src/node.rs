@@ -17,13 +17,13 @@
 //! the last state) and counts the extra expirations as overruns. Tick lateness
 //! against the grid is recorded as jitter.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use common::Scenario;
 use common::msg::{Input, State, monotonic_ns};
+use common::record::{RowFile, write_atomic};
 use common::rt::TimerFd;
 use common::scenario::{ModelKind, RunMode};
 use common::stats::Percentiles;
@@ -404,11 +404,6 @@ pub fn summarize(sc: &Scenario, sim: &Simulator, stats: &LoopStats) -> PlantSumm
     }
 }
 
-fn create_file(dir: &Path, name: &str) -> Result<File, RunError> {
-    File::create(dir.join(name))
-        .map_err(|e| RunError::Other(format!("cannot create {}: {e}", dir.join(name).display())))
-}
-
 /// The plant process: opens the channels, runs the configured mode to the end and
 /// writes `trajectory.csv` and `plant_summary.json` into `opts.out_dir`.
 /// A diverged state ends the run early and is returned as an error after the records are written.
@@ -418,8 +413,8 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> Result<PlantSummary, RunError> {
     let mut sim = Simulator::from_scenario(sc)?;
     // The prefix check comes first: a refused plant leaves the records alone.
     let ports = Ports::open(&opts.prefix)?;
-    let file = create_file(&opts.out_dir, "trajectory.csv")?;
-    let mut rec = TrajectoryWriter::new(BufWriter::new(file), sim.nx(), sim.nu())?;
+    let file = RowFile::create(opts.out_dir.join("trajectory.csv"))?;
+    let mut rec = TrajectoryWriter::new(file, sim.nx(), sim.nu())?;
     tracing::info!(
         prefix = %opts.prefix,
         out = %opts.out_dir.display(),
@@ -449,13 +444,19 @@ pub fn run(sc: &Scenario, opts: &RunOptions) -> Result<PlantSummary, RunError> {
                 ..Default::default()
             };
             let s = summarize(sc, &sim, &st);
-            let _ = std::fs::write(opts.out_dir.join("plant_summary.json"), s.to_json());
+            let _ = write_atomic(
+                &opts.out_dir.join("plant_summary.json"),
+                s.to_json().as_bytes(),
+            );
             return Err(e);
         }
     };
     flushed?;
     let summary = summarize(sc, &sim, &stats);
-    std::fs::write(opts.out_dir.join("plant_summary.json"), summary.to_json())?;
+    write_atomic(
+        &opts.out_dir.join("plant_summary.json"),
+        summary.to_json().as_bytes(),
+    )?;
     tracing::info!(
         steps = summary.counters.steps,
         misses = summary.counters.misses,

@@ -7,5 +7,6 @@ mod ipc_bench;
 mod plant_trust;
 mod python_plant;
 mod supervisor;
+mod records;
 mod support;
 mod system;
