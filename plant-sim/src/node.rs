@@ -18,7 +18,7 @@
 //! against the grid is recorded as jitter.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use common::Scenario;
