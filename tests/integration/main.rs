@@ -6,7 +6,7 @@ mod inject;
 mod ipc_bench;
 mod plant_trust;
 mod python_plant;
-mod supervisor;
 mod records;
+mod supervisor;
 mod support;
 mod system;

@@ -7,11 +7,11 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::support::{find_pid, kill9};
 use crate::support::{
     Guarded, bin_dir, ensure_binaries, repo, scenario_copy, supervise, temp_out, unique,
     wait_limited,
 };
+use crate::support::{find_pid, kill9};
 
 /// `controller.csv` is a symlink to /dev/full (every write fails with ENOSPC): the
 /// controller exits non-zero with a message naming the file, and the supervisor fails

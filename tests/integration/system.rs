@@ -166,8 +166,17 @@ fn uav_realtime_reports_loop_latency() {
             ("budget_ms = 40.0", "budget_ms = 6.0"),
         ],
     );
-    let s = run(&sc, &out, "sys-rt", Duration::from_secs(120));
-    assert_eq!(s["processes"].as_array().unwrap().len(), 3, "{s:#}");
+    // Realtime on a shared 2-core machine may miss a deadline, which makes `ok` false and
+    // the supervisor exit 1; what must hold is that every process ran to the end and the
+    // vehicle stayed safe.
+    ensure_binaries();
+    let mut child = supervise(&sc, &out, &unique("sys-rt"));
+    wait_limited(&mut child, Duration::from_secs(120), "supervisor");
+    let s = read_json(&out.join("summary.json"));
+    let procs = s["processes"].as_array().unwrap();
+    assert_eq!(procs.len(), 3, "{s:#}");
+    assert!(procs.iter().all(|p| p["code"] == 0), "{s:#}");
+    assert_eq!(s["safe"], true, "{s:#}");
     assert_eq!(s["collisions"], 0, "{s:#}");
     let steps = s["steps"].as_u64().unwrap();
     assert!(
