@@ -2,10 +2,13 @@
 //! [`Runtime`]), [`send_setpoint`] and [`cleanup`].
 //!
 //! The loop sleeps in a WaitSet on the state, obstacle and set-point listeners
-//! (no busy polling). Per state: take the newest state, take the obstacle set
-//! for it (lockstep: wait for the set with the same sequence number; realtime:
-//! use the newest and count its age), solve within the budget, publish the
-//! input, then the telemetry.
+//! (no busy polling). Per wake-up: take every pending set-point; screen every
+//! pending state and take the newest admitted one (a forged or invalid state never
+//! pre-empts a valid one, and is rejected before anything waits on it); then take
+//! the obstacle sets (lockstep: wait for the set with the state's sequence number;
+//! realtime: use the newest and count its age), solve within the budget, publish
+//! the input, then the telemetry. A signal other than SIGINT/SIGTERM (a pause with
+//! SIGSTOP/SIGCONT interrupts the wait) does not end the loop.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -17,6 +20,7 @@ use common::msg::{SetPoint, State, monotonic_ns};
 use common::rt;
 use common::scenario::{RunMode, Scenario};
 use common::stats::{self, Percentiles};
+use common::token::RunToken;
 use common::topics::{
     InputTopic, ObstacleTopic, Receiver, Sender, SetPointTopic, StateTopic, TelemetryTopic,
     create_node, node_alive, node_name,
@@ -25,7 +29,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSetGuard, WaitSetRunResult};
 
 use crate::record::Recorder;
-use crate::runtime::{Answer, Counters, Runtime};
+use crate::runtime::{Admission, Answer, Counters, Runtime};
 
 /// Realtime settings of the process (each refusal is logged and the run continues without it).
 #[derive(Debug, Clone, Default)]
@@ -139,7 +143,7 @@ pub fn cleanup() -> Result<()> {
 /// The controller's ports under one prefix.
 struct Ports {
     /// Owns the ports' resources; kept alive for as long as they are used.
-    _node: Node<ipc::Service>,
+    node: Node<ipc::Service>,
     lidar_node: String,
     state_rx: Receiver<StateTopic>,
     obs_rx: Option<Receiver<ObstacleTopic>>,
@@ -150,7 +154,19 @@ struct Ports {
 
 impl Ports {
     fn open(prefix: &str, with_obstacles: bool) -> Result<Ports> {
-        let node = create_node(&node_name("controller", prefix))?;
+        let name = node_name("controller", prefix);
+        // One controller per prefix: a second one would answer the same states.
+        if node_alive(&name) {
+            bail!(
+                "another controller is running on prefix `{prefix}` (live iceoryx2 node `{name}`); refusing to start"
+            );
+        }
+        let node = create_node(&name)?;
+        // iceoryx2 installs its SIGINT/SIGTERM handlers on the first termination
+        // check: do it now, so an early signal ends the loop cleanly.
+        if node.wait(Duration::ZERO).is_err() {
+            bail!("terminated during start-up");
+        }
         let lidar_node = node_name("lidar", prefix);
         let state_rx = Receiver::<StateTopic>::open(&node, prefix)?;
         let obs_rx = if with_obstacles {
@@ -162,7 +178,7 @@ impl Ports {
         let input_tx = Sender::<InputTopic>::open(&node, prefix)?;
         let tel_tx = Sender::<TelemetryTopic>::open(&node, prefix)?;
         Ok(Ports {
-            _node: node,
+            node,
             lidar_node,
             state_rx,
             obs_rx,
@@ -170,6 +186,12 @@ impl Ports {
             input_tx,
             tel_tx,
         })
+    }
+
+    /// Whether SIGINT or SIGTERM was received (an interrupted wait alone is not a
+    /// termination: SIGSTOP/SIGCONT interrupts it too).
+    fn terminated(&self) -> bool {
+        self.node.wait(Duration::ZERO).is_err()
     }
 
     /// Attaches the state, set-point and (if any) obstacle listeners to `ws`.
@@ -213,9 +235,9 @@ impl Ports {
             let _ = o
                 .listener()
                 .timed_wait(|_| {}, left.min(Duration::from_millis(50)));
-            if let Some(set) = o.latest()? {
-                rt.on_obstacles(&set, monotonic_ns());
-            }
+            o.for_each(|set| {
+                rt.on_obstacles(set, monotonic_ns());
+            })?;
         }
         Ok(())
     }
@@ -263,14 +285,16 @@ pub fn run(opts: &RunOptions) -> Result<()> {
     let out = opts.out.clone().unwrap_or_else(|| s.output_dir());
     std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
     let (_, nu, ny) = s.plant.dims();
+    let token = RunToken::from_env()?;
     let mut rt = Runtime::new(&s)?;
+    rt.set_token(token);
     if let Some(b) = opts.budget_ms {
         if !(b.is_finite() && b > 0.0) {
             bail!("--budget-ms: {b} must be > 0");
         }
         rt.set_budget(Duration::from_secs_f64(b * 1e-3));
     }
-    tracing::info!(scenario = %path.display(), %prefix, budget_ms = rt.budget().as_secs_f64() * 1e3, "controller designed");
+    tracing::info!(scenario = %path.display(), %prefix, run_token = token.is_set(), budget_ms = rt.budget().as_secs_f64() * 1e3, "controller designed");
     apply_realtime(&opts.realtime);
     let _pm_qos = (s.run.mode == RunMode::Realtime && opts.realtime.pm_qos)
         .then(hold_pm_qos)
@@ -332,7 +356,11 @@ fn serve(
             Duration::from_millis(200),
         );
         match r {
-            Ok(WaitSetRunResult::TerminationRequest) | Ok(WaitSetRunResult::Interrupt) => {
+            Ok(WaitSetRunResult::TerminationRequest) => {
+                tracing::info!("termination requested");
+                break;
+            }
+            Ok(WaitSetRunResult::Interrupt) if ports.terminated() => {
                 tracing::info!("termination requested");
                 break;
             }
@@ -344,23 +372,35 @@ fn serve(
         ports.sp_rx.for_each(|sp| {
             rt.on_setpoint(sp, monotonic_ns());
         })?;
+        // Every pending state is screened (rejections counted); the newest admitted is taken.
+        let now = monotonic_ns();
+        let mut chosen: Option<(State, Admission)> = None;
+        ports.state_rx.for_each(|st| {
+            if let Ok(adm) = rt.admit_state(st, now) {
+                chosen = Some((*st, adm));
+            }
+        })?;
+        if let Some((st, adm)) = &chosen {
+            rt.accept_state(st, *adm, now);
+        }
+        // Sets after states: a set is taken only for a state that was accepted.
         if let Some(o) = &ports.obs_rx {
             o.drain_events();
-            if let Some(set) = o.latest()? {
-                rt.on_obstacles(&set, monotonic_ns());
-            }
+            o.for_each(|set| {
+                rt.on_obstacles(set, monotonic_ns());
+            })?;
         }
-        let Some(st) = ports.state_rx.latest()? else {
+        let Some((st, adm)) = chosen else {
             continue;
         };
-        let t_wake = monotonic_ns();
+        let t_wake = now;
         // Lockstep: the obstacle set for this very state must be used.
-        if lockstep {
+        if lockstep && adm != Admission::Duplicate {
             ports.await_obstacles(rt, st.seq, obstacle_wait)?;
         }
         finished = st.flags & State::FLAG_FINAL != 0;
-        match rt.on_state(&st, monotonic_ns()) {
-            Some(Answer::Fresh(mut input, mut tel)) => {
+        match rt.answer(&st, adm) {
+            Answer::Fresh(mut input, mut tel) => {
                 input.stamp_ns = monotonic_ns();
                 ports.input_tx.send(&input)?;
                 timing.note(st.stamp_ns, t_wake, input.stamp_ns, tel.solve_ns);
@@ -369,11 +409,10 @@ fn serve(
                 rec.record(st.t_sim_ns as f64 * 1e-9, rt.last_staleness(), &input, &tel)?;
                 progress.update(&st, &tel, rt.counters());
             }
-            Some(Answer::Duplicate(mut input)) => {
+            Answer::Duplicate(mut input) => {
                 input.stamp_ns = monotonic_ns();
                 ports.input_tx.send(&input)?;
             }
-            None => {}
         }
     }
     Ok(())

@@ -58,6 +58,13 @@ fn main() -> ExitCode {
             }
         };
     }
+    let token = match common::RunToken::from_env() {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("lidar-sim: {e}");
+            return ExitCode::from(2);
+        }
+    };
     let prefix = cli
         .prefix
         .unwrap_or_else(|| format!("tmpc/{}", scenario.name()));
@@ -65,6 +72,7 @@ fn main() -> ExitCode {
         node_name: common::topics::node_name("lidar", &prefix),
         prefix,
         out_dir: cli.out.unwrap_or_else(|| scenario.output_dir()),
+        token,
     };
     match run(&scenario, &opts) {
         Ok(_) => ExitCode::SUCCESS,

@@ -7,16 +7,21 @@
 //! * **Realtime:** a `CLOCK_MONOTONIC` timerfd at `sensor.rate_hz` in the same WaitSet; each
 //!   tick scans from the newest state received (a tick with no new state re-sends the cached
 //!   set of that state).
-//! * Ends on a state with [`State::FLAG_FINAL`] (after answering it) or on SIGINT/SIGTERM.
+//! * Answers only states carrying the run token (`RunOptions::token`) and stamps it
+//!   into every set.
+//! * Ends on a state with [`State::FLAG_FINAL`] (after answering it) or on SIGINT/SIGTERM;
+//!   any other interruption of the wait (a pause with SIGSTOP/SIGCONT) continues.
+//! * Refuses to start while a live sensor node of the same prefix exists.
 //! * Records `obstacles.csv` and `lidar_summary.json` through [`Responder`].
 
 use std::path::PathBuf;
 
-use anyhow::{Result, anyhow};
+use anyhow::{Result, anyhow, bail};
 use common::msg::State;
 use common::rt::TimerFd;
 use common::scenario::{RunMode, Scenario};
-use common::topics::{ObstacleTopic, Receiver, Sender, StateTopic, create_node};
+use common::token::RunToken;
+use common::topics::{ObstacleTopic, Receiver, Sender, StateTopic, create_node, node_alive};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 
@@ -31,14 +36,29 @@ pub struct RunOptions {
     pub out_dir: PathBuf,
     /// iceoryx2 node name.
     pub node_name: String,
+    /// The run token (from `TMPC_RUN_TOKEN`; [`RunToken::NONE`] admits every state).
+    pub token: RunToken,
 }
 
 /// Runs the lidar process until a FINAL state or SIGINT/SIGTERM; writes the records.
 pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunSummary> {
     // The node first: it installs the SIGINT/SIGTERM handlers, so once `obstacles.csv`
     // exists a termination request is always handled cleanly.
+    // One sensor per prefix: a second one would answer the same states.
+    if node_alive(&opts.node_name) {
+        bail!(
+            "another lidar-sim is running on prefix `{}` (live iceoryx2 node `{}`); refusing to start",
+            opts.prefix,
+            opts.node_name
+        );
+    }
     let node = create_node(&opts.node_name)?;
+    // The first termination check installs iceoryx2's SIGINT/SIGTERM handlers.
+    if node.wait(std::time::Duration::ZERO).is_err() {
+        bail!("terminated during start-up");
+    }
     let mut responder = Responder::new(scenario, &opts.out_dir)?;
+    responder.set_token(opts.token);
     let states = Receiver::<StateTopic>::open(&node, &opts.prefix)?;
     let obstacles = Sender::<ObstacleTopic>::open(&node, &opts.prefix)?;
     let waitset = WaitSetBuilder::new()
@@ -100,7 +120,11 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunSummary> {
             }
         });
         match res {
-            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+            Ok(WaitSetRunResult::TerminationRequest) => {
+                tracing::info!("signal received, stopping");
+                break;
+            }
+            Ok(WaitSetRunResult::Interrupt) if node.wait(std::time::Duration::ZERO).is_err() => {
                 tracing::info!("signal received, stopping");
                 break;
             }
@@ -138,8 +162,8 @@ fn publish(obstacles: &Sender<ObstacleTopic>, responder: &mut Responder, s: &Sta
     Ok(())
 }
 
-/// Takes every pending state: lockstep answers each one, realtime keeps the newest for the
-/// next tick. Returns true if a FINAL state was among them.
+/// Takes every pending state: lockstep answers each one, realtime keeps the newest of this
+/// run for the next tick. Returns true if a FINAL state was among them.
 fn on_states(
     states: &Receiver<StateTopic>,
     obstacles: &Sender<ObstacleTopic>,
@@ -150,6 +174,9 @@ fn on_states(
     let mut fin = false;
     let mut err = None;
     states.for_each(|s| {
+        if !responder.admit(s) {
+            return;
+        }
         if realtime {
             *newest = Some(*s);
         } else if let Err(e) = publish(obstacles, responder, s)

@@ -12,6 +12,7 @@ use anyhow::{Context, Result, anyhow};
 use common::Map;
 use common::msg::{ObstacleSet, State, monotonic_ns};
 use common::scenario::{Scenario, SensorConfig};
+use common::token::RunToken;
 use common::stats::Percentiles;
 use serde::Serialize;
 
@@ -49,6 +50,11 @@ pub struct RunSummary {
     pub duplicates: u64,
     /// States whose position was missing or non-finite (not answered).
     pub rejected_states: u64,
+    /// States stamped with another run's token (not answered).
+    pub foreign_states: u64,
+    /// Times the plant restarted (seq 0 at t = 0 after a later state): the cache of
+    /// the previous run was dropped.
+    pub plant_restarts: u64,
     /// Scan wall-clock times (`null` when nothing was scanned).
     pub scan_time: Option<ScanTimes>,
     /// Scans in which more obstacles were in view than fit.
@@ -81,7 +87,10 @@ pub struct Responder {
     sensor: Sensor,
     position_indices: [usize; 3],
     csv: BufWriter<File>,
-    last: Option<ObstacleSet>,
+    /// The last set sent and the position it was scanned at: a state with the same
+    /// seq and position is a duplicate (answered from this cache).
+    last: Option<(ObstacleSet, [f64; 3])>,
+    token: RunToken,
     scan_us: Vec<f64>,
     summary: RunSummary,
 }
@@ -119,6 +128,8 @@ impl Responder {
             published: 0,
             duplicates: 0,
             rejected_states: 0,
+            foreign_states: 0,
+            plant_restarts: 0,
             scan_time: None,
             overflow_scans: 0,
             overflow_total: 0,
@@ -140,6 +151,7 @@ impl Responder {
             position_indices: cfg.position_indices,
             csv,
             last: None,
+            token: RunToken::NONE,
             scan_us: Vec::with_capacity(cap),
             summary,
         })
@@ -150,16 +162,35 @@ impl Responder {
         &self.sensor
     }
 
-    /// The obstacle set answering `state` (scanned, or the cached one for a repeated `seq`);
-    /// `None` if the state carries no valid position. `stamp_ns` is set to now.
+    /// Sets the run token: only states carrying it are answered, and every set is
+    /// stamped with it.
+    pub fn set_token(&mut self, token: RunToken) {
+        self.token = token;
+    }
+
+    /// Whether `state` belongs to this run (its token is admitted); counts it otherwise.
+    pub fn admit(&mut self, state: &State) -> bool {
+        if self.token.admits(state.token) {
+            return true;
+        }
+        self.summary.foreign_states += 1;
+        if self.summary.foreign_states <= 10 {
+            tracing::warn!(
+                seq = state.seq,
+                token = state.token,
+                "state of another run ignored"
+            );
+        }
+        false
+    }
+
+    /// The obstacle set answering `state` (scanned, or the cached one for a repeated
+    /// `seq` at the same position); `None` if the state is foreign or carries no valid
+    /// position. `stamp_ns` is set to now, `token` to the run token. A plant restart
+    /// (seq 0 at t = 0 after a later state) drops the previous run's cache.
     pub fn answer(&mut self, state: &State) -> Option<ObstacleSet> {
-        if let Some(mut last) = self.last
-            && last.seq == state.seq
-        {
-            self.summary.duplicates += 1;
-            self.summary.published += 1;
-            last.stamp_ns = monotonic_ns();
-            return Some(last);
+        if !self.admit(state) {
+            return None;
         }
         let p = match position_from_state(state, self.position_indices) {
             Ok(p) => p,
@@ -171,11 +202,29 @@ impl Responder {
                 return None;
             }
         };
+        if state.seq == 0
+            && state.t_sim_ns == 0
+            && self.summary.last_seq.is_some_and(|l| l > 0)
+        {
+            tracing::info!(last = ?self.summary.last_seq, "plant restarted (seq 0): cache dropped");
+            self.summary.plant_restarts += 1;
+            self.last = None;
+        }
+        if let Some((mut last, at)) = self.last
+            && last.seq == state.seq
+            && at == p
+        {
+            self.summary.duplicates += 1;
+            self.summary.published += 1;
+            last.stamp_ns = monotonic_ns();
+            return Some(last);
+        }
         let mut set = ObstacleSet::default();
         let t0 = Instant::now();
         let st = self.sensor.scan(p, state.seq, &mut set);
         self.scan_us.push(t0.elapsed().as_secs_f64() * 1e6);
         set.stamp_ns = monotonic_ns();
+        set.token = self.token.value();
         let s = &mut self.summary;
         s.scans += 1;
         s.published += 1;
@@ -189,7 +238,7 @@ impl Responder {
         if let Err(e) = self.record(&set) {
             tracing::warn!("cannot write obstacles.csv: {e}");
         }
-        self.last = Some(set);
+        self.last = Some((set, p));
         Some(set)
     }
 
@@ -251,6 +300,38 @@ mod tests {
         );
         let csv = std::fs::read_to_string(out.join("obstacles.csv")).expect("csv");
         assert_eq!(csv.lines().count(), 2);
+    }
+
+    /// Only states of the run's token are answered, every set carries the token, and a
+    /// plant restart (seq 0 at t = 0) drops the previous run's cache.
+    #[test]
+    fn responder_admits_its_token_and_forgets_a_restarted_run() {
+        let sc = Scenario::load(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/uav_cluttered.toml"),
+        )
+        .expect("scenario");
+        let out = std::env::temp_dir().join(format!("lidar-token-{}", std::process::id()));
+        let mut r = Responder::new(&sc, &out).expect("responder");
+        r.set_token(RunToken::new(9));
+        let mut x = sc.plant.x0.clone();
+        x[0] = -8.06;
+        x[1] = -7.0;
+        x[2] = 3.75; // 1.06 m from towerA
+        let own = |seq: u64, t: u64, x: &[f64]| {
+            let mut s = State::new(seq, t, x);
+            s.token = 9;
+            s
+        };
+        assert!(r.answer(&State::new(0, 0, &x)).is_none(), "token 0 is foreign");
+        let a = r.answer(&own(0, 0, &x)).expect("answered");
+        assert_eq!((a.seq, a.count, a.token), (0, 1, 9));
+        let far = sc.plant.x0.clone();
+        assert!(r.answer(&own(1, 10_000_000, &far)).is_some());
+        // The plant restarts at seq 0 from another position: scanned, not the old cache.
+        let b = r.answer(&own(0, 0, &far)).expect("answered");
+        assert_eq!((b.seq, b.count), (0, 0));
+        let s = r.finish(&out).expect("summary");
+        assert_eq!((s.foreign_states, s.plant_restarts, s.scans), (1, 1, 3));
     }
 
     #[test]

@@ -440,6 +440,7 @@ impl Runtime {
         };
         let mut input = input;
         input.state_stamp_ns = st.stamp_ns;
+        input.token = self.token.value();
         self.counters.steps += 1;
         self.last = Some((st.seq, input));
         Answer::Fresh(input, tel)

@@ -82,6 +82,7 @@ fn lockstep_answers_every_state_and_ends_on_final() {
             prefix: prefix.clone(),
             out_dir: out.clone(),
             node_name: "lidar-test-lockstep".into(),
+            token: common::RunToken::NONE,
         },
     );
     let node = create_node("lidar-test-plant-lockstep").expect("node");
@@ -151,6 +152,7 @@ fn realtime_scans_newest_state_on_timer() {
             prefix: prefix.clone(),
             out_dir: out.clone(),
             node_name: "lidar-test-realtime".into(),
+            token: common::RunToken::NONE,
         },
     );
     let node = create_node("lidar-test-plant-realtime").expect("node");
