@@ -12,8 +12,8 @@ use anyhow::{Context, Result, anyhow};
 use common::Map;
 use common::msg::{ObstacleSet, State, monotonic_ns};
 use common::scenario::{Scenario, SensorConfig};
-use common::token::RunToken;
 use common::stats::Percentiles;
+use common::token::RunToken;
 use serde::Serialize;
 
 use crate::sensor::{Sensor, position_from_state};
@@ -202,10 +202,7 @@ impl Responder {
                 return None;
             }
         };
-        if state.seq == 0
-            && state.t_sim_ns == 0
-            && self.summary.last_seq.is_some_and(|l| l > 0)
-        {
+        if state.seq == 0 && state.t_sim_ns == 0 && self.summary.last_seq.is_some_and(|l| l > 0) {
             tracing::info!(last = ?self.summary.last_seq, "plant restarted (seq 0): cache dropped");
             self.summary.plant_restarts += 1;
             self.last = None;
@@ -322,7 +319,10 @@ mod tests {
             s.token = 9;
             s
         };
-        assert!(r.answer(&State::new(0, 0, &x)).is_none(), "token 0 is foreign");
+        assert!(
+            r.answer(&State::new(0, 0, &x)).is_none(),
+            "token 0 is foreign"
+        );
         let a = r.answer(&own(0, 0, &x)).expect("answered");
         assert_eq!((a.seq, a.count, a.token), (0, 1, 9));
         let far = sc.plant.x0.clone();

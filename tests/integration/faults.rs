@@ -12,7 +12,7 @@ use crate::support::{
 };
 
 /// Pid of the process whose executable is `exe` and whose arguments contain `prefix`.
-fn find_pid(exe: &str, prefix: &str) -> Option<u32> {
+pub(crate) fn find_pid(exe: &str, prefix: &str) -> Option<u32> {
     for e in std::fs::read_dir("/proc").ok()?.flatten() {
         let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
             continue;
@@ -35,7 +35,7 @@ fn find_pid(exe: &str, prefix: &str) -> Option<u32> {
     None
 }
 
-fn kill9(pid: u32) {
+pub(crate) fn kill9(pid: u32) {
     let st = Command::new("kill")
         .args(["-9", &pid.to_string()])
         .status()
@@ -47,7 +47,7 @@ fn rows(path: &Path) -> usize {
     std::fs::read_to_string(path).map_or(0, |t| t.lines().count().saturating_sub(1))
 }
 
-fn wait_rows(path: &Path, n: usize, limit: Duration) {
+pub(crate) fn wait_rows(path: &Path, n: usize, limit: Duration) {
     let t0 = Instant::now();
     while rows(path) < n {
         assert!(

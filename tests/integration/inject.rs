@@ -15,6 +15,7 @@ use iceoryx2::prelude::*;
 pub struct Injector {
     _node: Node<ipc::Service>,
     pub states: Receiver<StateTopic>,
+    pub obstacles: Receiver<ObstacleTopic>,
     pub state_tx: Sender<StateTopic>,
     pub input_tx: Sender<InputTopic>,
     pub obstacle_tx: Sender<ObstacleTopic>,
@@ -27,6 +28,7 @@ impl Injector {
         let node = create_node("injector").expect("injector node");
         Injector {
             states: Receiver::open(&node, prefix).expect("injector state subscriber"),
+            obstacles: Receiver::open(&node, prefix).expect("injector obstacle subscriber"),
             state_tx: Sender::open(&node, prefix).expect("injector state publisher"),
             input_tx: Sender::open(&node, prefix).expect("injector input publisher"),
             obstacle_tx: Sender::open(&node, prefix).expect("injector obstacle publisher"),
@@ -61,6 +63,26 @@ impl Injector {
             }
         }
         None
+    }
+
+    /// Waits (at most `limit`) for the next obstacle set published on the prefix.
+    pub fn next_obstacles(&self, limit: Duration) -> Option<ObstacleSet> {
+        let t0 = Instant::now();
+        while t0.elapsed() < limit {
+            let _ = self
+                .obstacles
+                .listener()
+                .timed_wait(|_| {}, Duration::from_millis(20));
+            if let Some(s) = self.obstacles.latest().expect("receive obstacle set") {
+                return Some(s);
+            }
+        }
+        None
+    }
+
+    /// A forged obstacle set as given (its token as set by the caller).
+    pub fn obstacles(&self, set: &ObstacleSet) {
+        self.obstacle_tx.send(set).expect("inject obstacle set");
     }
 
     /// A forged state (token 0) with the given sequence number and values.

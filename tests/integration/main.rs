@@ -2,6 +2,7 @@
 //! (`cargo test --release --test integration`).
 
 mod faults;
+mod forged;
 mod inject;
 mod ipc_bench;
 mod python_plant;

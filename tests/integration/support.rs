@@ -178,6 +178,12 @@ impl Drop for Guarded {
 }
 
 pub fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Guarded {
+    supervise_env(scenario, out, prefix, &[])
+}
+
+/// [`supervise`] with extra environment variables for the supervisor and its children
+/// (e.g. `TMPC_RUN_TOKEN`).
+pub fn supervise_env(scenario: &Path, out: &Path, prefix: &str, env: &[(&str, &str)]) -> Guarded {
     let child = Command::new("bash")
         .arg(repo().join("scripts/supervise.sh"))
         .arg(scenario)
@@ -190,6 +196,7 @@ pub fn supervise(scenario: &Path, out: &Path, prefix: &str) -> Guarded {
             "--quiet",
         ])
         .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
+        .envs(env.iter().copied())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()

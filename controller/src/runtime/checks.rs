@@ -207,7 +207,11 @@ impl Runtime {
                     newest,
                 });
             }
-            if self.early_set.replace(*set).is_some_and(|old| !same_set(&old, set)) {
+            if self
+                .early_set
+                .replace(*set)
+                .is_some_and(|old| !same_set(&old, set))
+            {
                 self.counters.reject_obstacles(RejectKind::Future);
             }
             return Ok(false);
@@ -264,4 +268,3 @@ impl Runtime {
 fn same_set(a: &ObstacleSet, b: &ObstacleSet) -> bool {
     a.seq == b.seq && a.valid() == b.valid()
 }
-

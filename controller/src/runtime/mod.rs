@@ -446,4 +446,3 @@ impl Runtime {
         Answer::Fresh(input, tel)
     }
 }
-

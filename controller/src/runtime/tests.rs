@@ -47,7 +47,10 @@ fn assert_state_sums(c: &Counters) {
             + c.rejected_obstacles_conflicting,
         "{c:?}"
     );
-    assert_eq!(c.rejected_setpoints, c.rejected_setpoints_malformed, "{c:?}");
+    assert_eq!(
+        c.rejected_setpoints, c.rejected_setpoints_malformed,
+        "{c:?}"
+    );
 }
 
 #[test]
@@ -134,10 +137,16 @@ fn sequence_jumps_need_the_time_the_plant_needs() {
             "{mode}"
         );
         for k in 1..5 {
-            assert!(fresh(&mut rt, &state(k, &x0, 0.25, NOW), NOW), "{mode} k={k}");
+            assert!(
+                fresh(&mut rt, &state(k, &x0, 0.25, NOW), NOW),
+                "{mode} k={k}"
+            );
         }
         // Two samples skipped right away: too early in both modes.
-        assert!(rt.on_state(&state(7, &x0, 0.25, NOW), NOW).is_none(), "{mode}");
+        assert!(
+            rt.on_state(&state(7, &x0, 0.25, NOW), NOW).is_none(),
+            "{mode}"
+        );
         assert_eq!(rt.counters().rejected_states_sequence, 2, "{mode}");
         // After the time the plant needs for them, accepted and counted as missed.
         let wait = if mode == "lockstep" {
@@ -165,7 +174,10 @@ fn a_consistent_run_of_rejected_states_reanchors_the_sequence() {
     for k in 0..=500 {
         assert!(fresh(&mut rt, &state(k, &x0, 0.25, NOW), NOW));
     }
-    assert!(fresh(&mut rt, &state(0, &x0, 0.25, NOW), NOW), "forged restart");
+    assert!(
+        fresh(&mut rt, &state(0, &x0, 0.25, NOW), NOW),
+        "forged restart"
+    );
     assert!(rt.on_state(&state(501, &x0, 0.25, NOW), NOW).is_none());
     assert!(
         rt.on_state(&state(501, &x0, 0.25, NOW), NOW).is_none(),
@@ -189,7 +201,9 @@ fn a_consistent_run_of_rejected_states_reanchors_the_sequence() {
 /// restart forgets the old run's set.
 #[test]
 fn obstacle_sets_answer_accepted_states_only() {
-    let s = scenario("uav_cluttered.toml", |t| t.replace("horizon = 50", "horizon = 10"));
+    let s = scenario("uav_cluttered.toml", |t| {
+        t.replace("horizon = 50", "horizon = 10")
+    });
     let mut rt = Runtime::new(&s).unwrap();
     rt.set_budget(Duration::from_secs(5));
     rt.set_token(RunToken::new(5));
@@ -294,7 +308,9 @@ fn setpoints_validated_projected_and_schedule_applied() {
 /// each enlarged by its own width; a far target is projected and the step stays sane.
 #[test]
 fn uav_far_setpoint_is_projected_and_solved() {
-    let s = scenario("uav_cluttered.toml", |t| t.replace("horizon = 50", "horizon = 10"));
+    let s = scenario("uav_cluttered.toml", |t| {
+        t.replace("horizon = 50", "horizon = 10")
+    });
     let mut rt = Runtime::new(&s).unwrap();
     rt.set_budget(Duration::from_secs(5));
     let b = rt.output_box().clone();
