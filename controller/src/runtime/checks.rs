@@ -1,7 +1,7 @@
 //! The rules a message must pass before the service core uses it.
 //!
 //! **States** (in this order; the first failure is the rejection's kind):
-//! 1. the run token is admitted ([`RunToken::admits`]) — else *foreign*;
+//! 1. the run token is admitted ([`common::token::RunToken::admits`]) — else *foreign*;
 //! 2. the dimension is nx and every value finite — else *malformed*;
 //! 3. `t_sim_ns` = round(seq·Ts) within 1 µs plus one part in 10⁹ (a plant computing
 //!    it in integer nanoseconds stays inside), never more than Ts/2; the send stamp

@@ -19,7 +19,7 @@
 //! Rejected data are counted by kind ([`Counters`]) and logged once per kind per
 //! second (throttled).
 
-mod checks;
+pub mod checks;
 mod counters;
 #[cfg(test)]
 mod tests;
