@@ -212,13 +212,21 @@ fn foreign_sets_and_states_are_rejected_with_a_run_token() {
         .expect("run started");
     assert_eq!(s.token, 4242, "the plant stamps the run token");
     let x = s.values().to_vec();
-    for _ in 0..100 {
+    // Aim at the plant's own states only (the injector also hears its forgeries).
+    let mut real = 0;
+    let t0 = std::time::Instant::now();
+    while real < 100 && t0.elapsed() < Duration::from_secs(20) {
         let Some(st) = r.inj.next_state(Duration::from_secs(2)) else {
             break;
         };
+        if st.token != 4242 {
+            continue;
+        }
+        real += 1;
         r.inj.empty_obstacles(st.seq);
         r.inj.state(st.seq + 1, (st.seq + 1) * 10_000_000, &x);
     }
+    assert_eq!(real, 100, "the run ended early");
     let c = finish(r, true);
     assert!(u(&c, "rejected_obstacles_foreign") > 50, "{c:#}");
     assert!(u(&c, "rejected_states_foreign") > 0, "{c:#}");
