@@ -49,13 +49,11 @@ impl Topic for InputTopic {
     const SUFFIX: &'static str = "input";
 }
 
-/// Sensed obstacle sets. Four deep, so a stray set published right after the
-/// sensor's cannot push it out before the controller has screened both.
+/// Sensed obstacle sets.
 pub struct ObstacleTopic;
 impl Topic for ObstacleTopic {
     type Payload = ObstacleSet;
     const SUFFIX: &'static str = "obstacles";
-    const BUFFER: usize = 4;
 }
 
 /// New targets for a running controller.

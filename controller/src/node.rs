@@ -372,7 +372,9 @@ fn serve(
         ports.sp_rx.for_each(|sp| {
             rt.on_setpoint(sp, monotonic_ns());
         })?;
-        // Every pending state is screened (rejections counted); the newest admitted is taken.
+        // Every pending state is screened (rejections counted); the newest admitted is
+        // taken. iceoryx2 queues each publisher's samples apart, so a stray publisher
+        // cannot push the plant's state out, only add its own to the screening.
         let now = monotonic_ns();
         let mut chosen: Option<(State, Admission)> = None;
         ports.state_rx.for_each(|st| {

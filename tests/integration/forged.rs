@@ -171,40 +171,13 @@ fn forged_obstacle_set_far_ahead_is_rejected_as_future() {
     assert!(u(&c, "missing_obstacles") <= 2, "{c:#}");
 }
 
-/// Without a run token a forged set cannot be told from the sensor's by its
-/// sender, but the sensor's set, taken first, stays: a different set for the same
-/// state arriving after it is rejected as conflicting.
-#[test]
-fn empty_sets_at_the_current_seq_do_not_displace_the_sensors() {
-    let r = start("forged-set-current", &[], &[]);
-    r.inj
-        .wait_seq(50, Duration::from_secs(60))
-        .expect("run started");
-    let t0 = std::time::Instant::now();
-    let mut forged = 0;
-    let mut conflicting = 0;
-    while t0.elapsed() < Duration::from_secs(1) {
-        let Some(real) = r.inj.next_obstacles(Duration::from_secs(2)) else {
-            break;
-        };
-        r.inj.empty_obstacles(real.seq);
-        forged += 1;
-        if real.count > 0 {
-            conflicting += 1;
-        }
-    }
-    assert!(forged > 10, "only {forged} sets forged");
-    let c = finish(r, true);
-    assert!(
-        u(&c, "rejected_obstacles_conflicting") >= conflicting.min(1),
-        "{conflicting} forged sets differed from the sensor's: {c:#}"
-    );
-}
-
-/// With a run token, sets and states of a stray publisher (token 0) are foreign.
+/// With a run token, valid empty sets at the current seq and states of a stray
+/// publisher (token 0) are rejected as foreign, for 1 s of the run. (Without a token
+/// they cannot be told from the sensor's: iceoryx2 drains each publisher's queue in
+/// turn, so arrival order does not tell them apart either.)
 #[test]
 #[ignore = "needs a plant that stamps State.token from TMPC_RUN_TOKEN"]
-fn foreign_sets_and_states_are_rejected_with_a_run_token() {
+fn foreign_empty_sets_and_states_are_rejected_with_a_run_token() {
     let r = start("forged-token", &[], &[("TMPC_RUN_TOKEN", "4242")]);
     let s = r
         .inj
