@@ -115,7 +115,16 @@ fn prepare(req: &Request, con: &mut Console) -> Result<Run, u8> {
         quiet: req.quiet,
         bin_dir: req.bin_dir.clone(),
     };
-    let token = spawn::run_token();
+    // A token given in the environment is kept, so tools of the same user can join the
+    // run on purpose; otherwise each run draws its own.
+    let token = match common::RunToken::from_env() {
+        Ok(t) if t.is_set() => t.value(),
+        Ok(_) => spawn::run_token(),
+        Err(e) => {
+            con.error(&e.to_string());
+            return Err(2);
+        }
+    };
     let env = plan::child_env(|k| std::env::var(k).ok(), token);
     let settings = validate(&opts, &env, con)?;
     con.info(settings.check.lines().next().unwrap_or(""));
