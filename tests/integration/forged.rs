@@ -8,12 +8,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use crate::support::{find_pid, kill9, wait_rows};
 use crate::inject::Injector;
 use crate::support::{
     Guarded, ensure_binaries, read_json, scenario_copy, supervise_env, temp_out, unique,
     wait_limited,
 };
+use crate::support::{find_pid, kill9, wait_rows};
 
 /// Steps of the 6 s run at Ts = 10 ms, and the last state's seq.
 const LAST_SEQ: u64 = 600;

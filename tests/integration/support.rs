@@ -193,7 +193,6 @@ pub fn supervise_command(scenario: &Path, out: &Path, prefix: &str, quiet: bool)
         .arg(out)
         .args(["--prefix", prefix, "--no-build"])
         .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
-        .envs(env.iter().copied())
         .stdout(Stdio::null())
         .stderr(Stdio::null());
     if quiet {
