@@ -64,8 +64,11 @@ fn finish(mut r: Run, clean: bool) -> serde_json::Value {
     // The controller answered to the end and exited 0.
     let last = last_controller_seq(&r.out.join("controller.csv"));
     assert_eq!(last, LAST_SEQ, "controller.csv ends at seq {last}");
+    let procs = s["processes"].as_array().expect("processes");
     assert!(
-        !s["reasons"].to_string().contains("controller"),
+        procs
+            .iter()
+            .any(|p| p["name"] == "controller" && p["code"] == 0),
         "controller failed: {s:#}"
     );
     let c = read_json(&r.out.join("controller_summary.json"));
@@ -135,6 +138,8 @@ fn u(c: &serde_json::Value, key: &str) -> u64 {
         .unwrap_or_else(|| panic!("{key} missing: {c:#}"))
 }
 
+/// Forged with the run's own token (a tool of the same user): the sequence rule, not
+/// the token, must stop it.
 #[test]
 fn forged_state_far_ahead_is_rejected_and_never_adopted() {
     let r = start("forged-state-seq", &[], &[]);
@@ -146,7 +151,7 @@ fn forged_state_far_ahead_is_rejected_and_never_adopted() {
     let n = 5;
     for _ in 0..n {
         let seq = 1_000_000_000_000u64;
-        r.inj.state(seq, seq * 10_000_000, &x);
+        r.inj.state_with_token(seq, seq * 10_000_000, &x, s.token);
         std::thread::sleep(Duration::from_millis(50));
     }
     let c = finish(r, true);
@@ -155,15 +160,17 @@ fn forged_state_far_ahead_is_rejected_and_never_adopted() {
     assert_eq!(u(&c, "sequence_resyncs"), 0, "{c:#}");
 }
 
+/// Forged with the run's own token: the future-seq rule must stop it.
 #[test]
 fn forged_obstacle_set_far_ahead_is_rejected_as_future() {
     let r = start("forged-set-seq", &[], &[]);
-    r.inj
+    let s = r
+        .inj
         .wait_seq(100, Duration::from_secs(60))
         .expect("run started");
     let n = 5;
     for _ in 0..n {
-        r.inj.empty_obstacles(1_000_000_000_000);
+        r.inj.empty_obstacles_with_token(1_000_000_000_000, s.token);
         std::thread::sleep(Duration::from_millis(50));
     }
     let c = finish(r, true);
@@ -228,6 +235,7 @@ fn plant_restart_with_a_sensor_resets_the_runs_expectations() {
     assert_eq!(l["plant_restarts"], 1, "{l:#}");
 }
 
+/// `clean`: in realtime the plant misses the inputs of the pause, so the run is not `ok`.
 fn pause_controller(mode: &str, edits: &[(&str, &str)]) -> serde_json::Value {
     let r = start(&format!("forged-pause-{mode}"), edits, &[]);
     wait_rows(&r.out.join("controller.csv"), 100, Duration::from_secs(90));
@@ -235,7 +243,7 @@ fn pause_controller(mode: &str, edits: &[(&str, &str)]) -> serde_json::Value {
     signal("-STOP", pid);
     std::thread::sleep(Duration::from_millis(500));
     signal("-CONT", pid);
-    finish(r, true)
+    finish(r, mode == "lockstep")
 }
 
 #[test]
@@ -273,8 +281,8 @@ fn far_and_absurd_setpoints_are_projected_or_rejected() {
     assert_eq!(u(&c, "rejected_setpoints_malformed"), 2, "{c:#}");
 }
 
-/// NaN/±inf states are rejected before anything waits on them: each costs no
-/// lockstep obstacle wait, and they are counted.
+/// NaN/±inf states (with the run's own token) are rejected before anything waits on
+/// them: each costs no lockstep obstacle wait, and they are counted.
 #[test]
 fn non_finite_states_are_rejected_and_counted() {
     let r = start("forged-nan", &[], &[]);
@@ -289,7 +297,8 @@ fn non_finite_states_are_rejected_and_counted() {
         };
         let mut x = s.values().to_vec();
         x[(i % 3) as usize] = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][(i % 3) as usize];
-        r.inj.state(st.seq + 1, (st.seq + 1) * 10_000_000, &x);
+        r.inj
+            .state_with_token(st.seq + 1, (st.seq + 1) * 10_000_000, &x, s.token);
         std::thread::sleep(Duration::from_millis(20));
     }
     let c = finish(r, true);

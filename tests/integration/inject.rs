@@ -87,8 +87,14 @@ impl Injector {
 
     /// A forged state (token 0) with the given sequence number and values.
     pub fn state(&self, seq: u64, t_sim_ns: u64, x: &[f64]) {
+        self.state_with_token(seq, t_sim_ns, x, 0);
+    }
+
+    /// A forged state stamped with `token` (a tool that knows the run's token).
+    pub fn state_with_token(&self, seq: u64, t_sim_ns: u64, x: &[f64], token: u64) {
         let mut s = State::new(seq, t_sim_ns, x);
         s.stamp_ns = monotonic_ns();
+        s.token = token;
         self.state_tx.send(&s).expect("inject state");
     }
 
@@ -147,9 +153,15 @@ impl Injector {
 
     /// A forged, empty (obstacle-free) but valid obstacle set for `seq` (token 0).
     pub fn empty_obstacles(&self, seq: u64) {
+        self.empty_obstacles_with_token(seq, 0);
+    }
+
+    /// A forged, empty but valid obstacle set for `seq`, stamped with `token`.
+    pub fn empty_obstacles_with_token(&self, seq: u64, token: u64) {
         let set = ObstacleSet {
             seq,
             stamp_ns: monotonic_ns(),
+            token,
             ..ObstacleSet::default()
         };
         self.obstacle_tx.send(&set).expect("inject obstacle set");

@@ -173,10 +173,12 @@ fn a_second_run_on_the_same_prefix_is_refused_and_the_first_finishes_unharmed() 
     let mut second = start(&out2, &prefix, token(4));
     let st2 = wait_limited(&mut second, Duration::from_secs(120), "second supervisor");
     assert!(!st2.success(), "the second run on {prefix} was not refused");
-    let log = std::fs::read_to_string(out2.join("plant.log")).unwrap_or_default();
+    // The controller starts first, so it is the one that refuses; a plant started by
+    // hand on the prefix makes the same check and refuses the same way.
+    let log = std::fs::read_to_string(out2.join("controller.log")).unwrap_or_default();
     assert!(
-        log.contains("already running on prefix") && log.contains(&prefix),
-        "plant.log of the refused run: {log}"
+        log.contains("refusing to start") && log.contains(&prefix),
+        "controller.log of the refused run: {log}"
     );
     assert!(
         !out2.join("trajectory.csv").exists(),
