@@ -114,3 +114,36 @@ fn a_long_uav_run_is_summarized_and_drawn() {
     assert!(dir.join("obstacles.png").is_file());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `arrived` follows the records, and an unreached target fails `ok` only where the
+/// scenario expects arrival (`run.expect_arrival`); it is always named in `reasons`.
+#[test]
+fn an_unreached_target_is_named_and_fails_only_when_arrival_is_expected() {
+    let dir = run_dir("arrival");
+    let text = std::fs::read_to_string(scenario("ball_plate_t1")).expect("scenario");
+    let expecting = dir.join("expecting.toml");
+    std::fs::write(
+        &expecting,
+        text.replace("[run]\n", "[run]\nexpect_arrival = true\n"),
+    )
+    .expect("write scenario");
+    let reasons = |s: &Value| s["reasons"].to_string();
+    // Held on the target (0.5, 0.5) of the controller rows for the whole run.
+    write_records(&dir, 100, (8, 2, 2), 0.25, |_| [0.5, 0.5, 0.0]);
+    let s = report(&expecting, &dir);
+    assert_eq!(s["arrived"], true, "{s:#}");
+    assert!(!reasons(&s).contains("target not reached"), "{s:#}");
+    // Held 0.3 m away from it.
+    write_records(&dir, 100, (8, 2, 2), 0.25, |_| [0.2, 0.5, 0.0]);
+    let s = report(&scenario("ball_plate_t1"), &dir);
+    assert_eq!(s["arrived"], false, "{s:#}");
+    assert!(reasons(&s).contains("target not reached"), "{s:#}");
+    assert_eq!(
+        s["ok"], s["safe"],
+        "without expect_arrival, arrival does not decide ok: {s:#}"
+    );
+    let s = report(&expecting, &dir);
+    assert_eq!(s["ok"], false, "{s:#}");
+    assert!(reasons(&s).contains("run.expect_arrival"), "{s:#}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
