@@ -415,7 +415,7 @@ fn serve(
     Ok(())
 }
 
-/// Writes `controller_summary.json`: the runtime's counters, the loop timing split
+/// Writes `controller_summary.json` atomically, as every summary: the runtime's counters, the loop timing split
 /// (the plant's percentile type, so both summaries read alike) and the QP counters.
 fn write_summary(out: &Path, rt: &Runtime, timing: &LoopTiming) -> Result<()> {
     let c = *rt.counters();
@@ -430,10 +430,9 @@ fn write_summary(out: &Path, rt: &Runtime, timing: &LoopTiming) -> Result<()> {
             serde_json::to_value(rt.controller().solver_counters())?,
         );
     }
-    std::fs::write(
-        out.join("controller_summary.json"),
-        serde_json::to_string_pretty(&summary)? + "\n",
-    )?;
+    // The error names the file.
+    let text = serde_json::to_string_pretty(&summary)? + "\n";
+    common::record::write_atomic(&out.join("controller_summary.json"), text.as_bytes())?;
     tracing::info!(?c, "controller done");
     Ok(())
 }
