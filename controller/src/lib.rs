@@ -149,6 +149,7 @@
 //!   `clarabel` (the reference).
 
 pub mod check;
+pub mod clearance;
 pub mod control;
 pub mod design;
 pub mod invariant;

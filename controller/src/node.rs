@@ -308,7 +308,8 @@ pub fn run(opts: &RunOptions) -> Result<()> {
     let _guards = ports.attach(&ws)?;
 
     let csv_path = out.join("controller.csv");
-    let mut rec = Recorder::new(RowFile::create(&csv_path)?, ny, nu)?;
+    let clearance = rt.controller().clearance_step().is_some();
+    let mut rec = Recorder::with_clearance(RowFile::create(&csv_path)?, ny, nu, clearance)?;
     std::fs::write(out.join(".ready-controller"), b"ready\n").context("write ready file")?;
     tracing::info!("ready");
 
@@ -403,7 +404,9 @@ fn serve(
                 timing.note(st.stamp_ns, t_wake, input.stamp_ns, tel.solve_ns);
                 tel.stamp_ns = monotonic_ns();
                 ports.tel_tx.send(&tel)?;
-                rec.record(st.t_sim_ns as f64 * 1e-9, rt.last_staleness(), &input, &tel)?;
+                let clear = rt.controller().clearance_step();
+                let t = st.t_sim_ns as f64 * 1e-9;
+                rec.record_with(t, rt.last_staleness(), &input, &tel, clear)?;
                 progress.update(&st, &tel, rt.counters());
             }
             Answer::Duplicate(mut input) => {
@@ -429,6 +432,9 @@ fn write_summary(out: &Path, rt: &Runtime, timing: &LoopTiming) -> Result<()> {
             "qp_counters".into(),
             serde_json::to_value(rt.controller().solver_counters())?,
         );
+        if let Some(cc) = rt.controller().clearance_counters() {
+            m.insert("clearance".into(), serde_json::to_value(cc)?);
+        }
     }
     // The error names the file.
     let text = serde_json::to_string_pretty(&summary)? + "\n";

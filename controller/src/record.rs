@@ -5,9 +5,13 @@
 //! named, which ends the controller with a non-zero exit.
 //!
 //! Header `seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,
-//! cost_offset,cost_avoid`, then `y_a0..`, `target0..` (ny each) and `u0..` (nu).
+//! cost_offset,cost_avoid`, then `y_a0..`, `target0..` (ny each) and `u0..` (nu); with the
+//! hard clearance on, then `clear_deficit,clear_slack,clear_action` (the published plan's
+//! largest deficit in m, whether the SQP's plan crossed the clearance, what the check did).
 
 use common::msg::{Input, InputStatus, Telemetry};
+
+use crate::control::ClearanceStep;
 
 /// Writes `controller.csv`: one row per fresh step.
 pub struct Recorder<W: std::io::Write> {
@@ -15,11 +19,22 @@ pub struct Recorder<W: std::io::Write> {
     ny: usize,
     nu: usize,
     rows: u64,
+    clearance: bool,
 }
 
 impl<W: std::io::Write> Recorder<W> {
     /// Writes the header and flushes it (an unwritable file fails here, before the run).
-    pub fn new(mut w: W, ny: usize, nu: usize) -> std::io::Result<Self> {
+    pub fn new(w: W, ny: usize, nu: usize) -> std::io::Result<Self> {
+        Self::with_clearance(w, ny, nu, false)
+    }
+
+    /// Like [`Recorder::new`], with the clearance columns when `clearance`.
+    pub fn with_clearance(
+        mut w: W,
+        ny: usize,
+        nu: usize,
+        clearance: bool,
+    ) -> std::io::Result<Self> {
         write!(
             w,
             "seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,cost_offset,cost_avoid"
@@ -33,9 +48,18 @@ impl<W: std::io::Write> Recorder<W> {
         for i in 0..nu {
             write!(w, ",u{i}")?;
         }
+        if clearance {
+            write!(w, ",clear_deficit,clear_slack,clear_action")?;
+        }
         writeln!(w)?;
         w.flush()?;
-        Ok(Recorder { w, ny, nu, rows: 0 })
+        Ok(Recorder {
+            w,
+            ny,
+            nu,
+            rows: 0,
+            clearance,
+        })
     }
 
     /// Appends one step and flushes it.
@@ -45,6 +69,19 @@ impl<W: std::io::Write> Recorder<W> {
         stale: u64,
         input: &Input,
         tel: &Telemetry,
+    ) -> std::io::Result<()> {
+        self.record_with(t, stale, input, tel, None)
+    }
+
+    /// Appends one step with its clearance (written only if the recorder has the
+    /// clearance columns; `None` there writes an unchecked step) and flushes it.
+    pub fn record_with(
+        &mut self,
+        t: f64,
+        stale: u64,
+        input: &Input,
+        tel: &Telemetry,
+        clear: Option<ClearanceStep>,
     ) -> std::io::Result<()> {
         let status = InputStatus::from_u32(tel.status).map_or("unknown", InputStatus::name);
         write!(
@@ -72,6 +109,16 @@ impl<W: std::io::Write> Recorder<W> {
         }
         for i in 0..self.nu {
             write!(self.w, ",{:.9}", input.u[i])?;
+        }
+        if self.clearance {
+            let c = clear.unwrap_or_default();
+            write!(
+                self.w,
+                ",{:.6},{},{}",
+                c.deficit,
+                u8::from(c.slack_active),
+                c.action.name()
+            )?;
         }
         writeln!(self.w)?;
         self.rows += 1;

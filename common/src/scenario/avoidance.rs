@@ -104,6 +104,14 @@ pub struct AvoidanceConfig {
     pub regions: Vec<Region>,
     /// Capacity for sensed obstacles in the QP (rows are allocated once). Default 8, ≤ 32.
     pub max_sensed: usize,
+    /// Hard clearance (m) to every sensed obstacle and every static keep-out region,
+    /// on every predicted output y(1..N) and on y_a: a sensed sphere becomes a ball of
+    /// this radius about its reported point, a static region is grown by it. Priced
+    /// by an exact (L1) penalty far above the soft ones. Default 0 (off).
+    pub min_clearance: f64,
+    /// Clearance rows reserved per predicted output when `min_clearance` > 0 (the
+    /// nearest regions of each point get them). Default 4, 1..=32.
+    pub clearance_rows: usize,
 }
 
 impl Default for AvoidanceConfig {
@@ -116,6 +124,8 @@ impl Default for AvoidanceConfig {
             outputs: None,
             regions: Vec::new(),
             max_sensed: 8,
+            min_clearance: 0.0,
+            clearance_rows: 4,
         }
     }
 }

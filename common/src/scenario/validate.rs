@@ -548,6 +548,14 @@ fn validate_avoidance(c: &ControllerConfig, ny: usize, has_sensor: bool) -> Res 
     check_nonneg("controller.avoidance.mu", av.mu)?;
     check_nonneg("controller.avoidance.sensed_mu", av.sensed_mu)?;
     check_nonneg("controller.avoidance.margin", av.margin)?;
+    check_nonneg("controller.avoidance.min_clearance", av.min_clearance)?;
+    if av.min_clearance > 0.0 && !(1..=MAX_OBSTACLES).contains(&av.clearance_rows) {
+        return Err(invalid(
+            "controller.avoidance.clearance_rows",
+            av.clearance_rows,
+            format!("must be in 1..={MAX_OBSTACLES}"),
+        ));
+    }
     if av.max_sensed > MAX_OBSTACLES {
         return Err(invalid(
             "controller.avoidance.max_sensed",

@@ -13,9 +13,13 @@ use crate::problem::{CostParts, Plan, Problem};
 use crate::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
 use crate::qp::{StructuredOptions, StructuredQp};
 
+#[cfg(test)]
+mod clearance_tests;
+mod fallback;
 mod report;
 mod sqp;
 
+pub use fallback::{ClearAction, ClearanceCounters, ClearanceStep};
 pub use report::{DesignReport, check_scenario};
 use sqp::SqpRun;
 
@@ -120,6 +124,11 @@ pub struct Controller {
     inject: Option<Plan>,
     qp_est: Duration,
     out: StepOutcome,
+    /// Scratch plans of the clearance check.
+    alt: Plan,
+    alt_best: Plan,
+    clear_step: ClearanceStep,
+    clear_counters: ClearanceCounters,
 }
 
 impl Controller {
@@ -198,6 +207,10 @@ impl Controller {
             cand: z.clone(),
             cur: z.clone(),
             qpp: z.clone(),
+            alt: z.clone(),
+            alt_best: z.clone(),
+            clear_step: ClearanceStep::default(),
+            clear_counters: ClearanceCounters::default(),
             trial: z,
             sensed: vec![None; cap],
             order: Vec::with_capacity(common::msg::MAX_OBSTACLES.max(64)),
@@ -331,7 +344,7 @@ impl Controller {
     /// the steady state closest to x.
     fn build_candidate(&mut self) {
         let d = &self.pb.design;
-        let (nx, nu, nth, n) = (d.nx, d.nu, d.ntheta, d.horizon);
+        let (nx, nu, n) = (d.nx, d.nu, d.horizon);
         let cand = &mut self.cand;
         if let Some(p) = self.inject.take() {
             cand.clone_from(&p);
@@ -353,52 +366,9 @@ impl Controller {
             );
             self.pb.simulate(cand);
         } else {
-            // θ = M_x⁺ δx, scaled into λZ_s
-            for t in 0..nth {
-                cand.theta[t] = (0..nx).map(|j| self.mx_pinv[(t, j)] * self.dx0[j]).sum();
-            }
-            let lam = d.lambda;
-            let mut alpha: f64 = 1.0;
-            let mut fit = |v: f64, lo: f64, hi: f64| {
-                if v > lam * hi && v > 0.0 {
-                    alpha = alpha.min(lam * hi / v);
-                }
-                if v < lam * lo && v < 0.0 {
-                    alpha = alpha.min(lam * lo / v);
-                }
-            };
-            for i in 0..nx {
-                let v: f64 = (0..nth).map(|t| d.m_x[(i, t)] * cand.theta[t]).sum();
-                fit(v, d.x_lo[i], d.x_hi[i]);
-            }
-            for i in 0..nu {
-                let v: f64 = (0..nth).map(|t| d.m_u[(i, t)] * cand.theta[t]).sum();
-                fit(v, d.u_lo[i], d.u_hi[i]);
-            }
-            let alpha = alpha.clamp(0.0, 1.0) * (1.0 - 1e-9);
-            for t in 0..nth {
-                cand.theta[t] *= alpha;
-            }
+            nearest_steady_theta(d, &self.mx_pinv, &self.dx0, &mut cand.theta);
             d.steady_state(&cand.theta, &mut self.dxa, &mut self.dua);
-            for k in 0..n {
-                d.terminal_law(
-                    &cand.x[k * nx..(k + 1) * nx],
-                    &self.dxa,
-                    &self.dua,
-                    &mut cand.u[k * nu..(k + 1) * nu],
-                );
-                // simulate one step
-                for i in 0..nx {
-                    let mut s = 0.0;
-                    for j in 0..nx {
-                        s += d.a[(i, j)] * cand.x[k * nx + j];
-                    }
-                    for j in 0..nu {
-                        s += d.b[(i, j)] * cand.u[k * nu + j];
-                    }
-                    cand.x[(k + 1) * nx + i] = s;
-                }
-            }
+            rollout_terminal_law(d, &self.dxa, &self.dua, cand);
         }
     }
 
@@ -422,6 +392,7 @@ impl Controller {
         self.out.last_qp = None;
         self.out.solve_time = t0.elapsed();
         self.has_prev = false;
+        self.clear_step = ClearanceStep::default();
         &self.out
     }
 
@@ -444,7 +415,9 @@ impl Controller {
         let Some(v_cand) = self.prepare(x, sensed, target) else {
             return self.safe_stop(t0);
         };
-        let run = self.sqp(v_cand, qp_deadline);
+        let mut run = self.sqp(v_cand, qp_deadline);
+        let qp_plan = run.qp_plan;
+        self.guard_clearance(&mut run, qp_plan);
         self.write_outcome(&run, v_cand, t0)
     }
 
@@ -463,6 +436,9 @@ impl Controller {
             self.pb.set_target(target);
         }
         self.load_sensed(sensed, x);
+        if self.pb.clear.on() {
+            self.pb.set_sensed_clearance(sensed);
+        }
         self.build_candidate();
         let mut v_cand = self.pb.cost(&self.cand, &self.sensed);
         if !v_cand.total().is_finite() && self.has_prev {
@@ -559,6 +535,7 @@ impl Controller {
         for s in self.sensed.iter_mut() {
             *s = None;
         }
+        self.pb.set_sensed_clearance(&[]);
         self.build_candidate();
         self.pb.set_x0(&self.dx0);
         self.pb.linearize(&self.cand, &self.sensed);
@@ -572,6 +549,68 @@ impl Controller {
         p.x[..self.dx0.len()].copy_from_slice(&self.dx0);
         self.pb.simulate(&mut p);
         Some(p)
+    }
+}
+
+/// The terminal law u = K(x − x_a) + u_a (clipped to the input bounds) rolled
+/// out over the horizon from `plan.x(0)` towards (δx_a, δu_a) = (`dxa`, `dua`).
+fn rollout_terminal_law(d: &Design, dxa: &[f64], dua: &[f64], plan: &mut Plan) {
+    let (nx, nu, n) = (d.nx, d.nu, d.horizon);
+    for k in 0..n {
+        d.terminal_law(
+            &plan.x[k * nx..(k + 1) * nx],
+            dxa,
+            dua,
+            &mut plan.u[k * nu..(k + 1) * nu],
+        );
+        // simulate one step
+        for i in 0..nx {
+            let mut s = 0.0;
+            for j in 0..nx {
+                s += d.a[(i, j)] * plan.x[k * nx + j];
+            }
+            for j in 0..nu {
+                s += d.b[(i, j)] * plan.u[k * nu + j];
+            }
+            plan.x[(k + 1) * nx + i] = s;
+        }
+    }
+}
+
+/// θ of the steady state nearest the state `dx0` (deviation): θ = M_x⁺ δx, scaled
+/// into λZ_s (the cold start's artificial steady state).
+fn nearest_steady_theta(
+    d: &Design,
+    mx_pinv: &nalgebra::DMatrix<f64>,
+    dx0: &[f64],
+    theta: &mut [f64],
+) {
+    let (nx, nu, nth) = (d.nx, d.nu, d.ntheta);
+    // θ = M_x⁺ δx, scaled into λZ_s
+    for t in 0..nth {
+        theta[t] = (0..nx).map(|j| mx_pinv[(t, j)] * dx0[j]).sum();
+    }
+    let lam = d.lambda;
+    let mut alpha: f64 = 1.0;
+    let mut fit = |v: f64, lo: f64, hi: f64| {
+        if v > lam * hi && v > 0.0 {
+            alpha = alpha.min(lam * hi / v);
+        }
+        if v < lam * lo && v < 0.0 {
+            alpha = alpha.min(lam * lo / v);
+        }
+    };
+    for i in 0..nx {
+        let v: f64 = (0..nth).map(|t| d.m_x[(i, t)] * theta[t]).sum();
+        fit(v, d.x_lo[i], d.x_hi[i]);
+    }
+    for i in 0..nu {
+        let v: f64 = (0..nth).map(|t| d.m_u[(i, t)] * theta[t]).sum();
+        fit(v, d.u_lo[i], d.u_hi[i]);
+    }
+    let alpha = alpha.clamp(0.0, 1.0) * (1.0 - 1e-9);
+    for t in 0..nth {
+        theta[t] *= alpha;
     }
 }
 

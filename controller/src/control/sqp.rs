@@ -55,6 +55,8 @@ pub(super) struct SqpRun {
     pub(super) qp_time: Duration,
     /// The last QP's solution became the current plan (a full step).
     pub(super) full_step: bool,
+    /// `qpp` holds a QP plan of this step.
+    pub(super) qp_plan: bool,
 }
 
 impl SqpRun {
@@ -82,6 +84,7 @@ impl SqpRun {
             last_qp: None,
             qp_time: Duration::ZERO,
             full_step: false,
+            qp_plan: false,
         }
     }
 }
@@ -130,6 +133,7 @@ impl Controller {
         if !status.has_iterate() || !self.read_qp_plan() {
             return ControlFlow::Break(());
         }
+        run.qp_plan = true;
         match self.line_search(run, status.converged()) {
             Some((alpha, v)) => {
                 if self.accept(run, alpha, v, status) {
@@ -235,6 +239,7 @@ impl Controller {
             && (small
                 || (status == QpStatus::Solved
                     && v.avoid == 0.0
+                    && v.clear == 0.0
                     && !v.slack_active
                     && self
                         .pb

@@ -6,7 +6,9 @@ use common::scenario::{AvoidanceConfig, Epsilon, Region, Scenario};
 use super::constraint_rows::constraint_rows;
 use super::cost_rows::cost_rows;
 use super::evaluate::diagonal_of;
+use super::clearance::Clearance;
 use super::{OutTerms, Problem, Slot, SlotSet, StaticRegion};
+use crate::clearance::HardRegion;
 use crate::design::Design;
 use crate::penalty::{KeepIn, KeepOut, inflate_ellipsoid};
 use crate::qp::{Layout, QpData};
@@ -87,6 +89,33 @@ fn static_regions(av: &AvoidanceConfig, d: usize) -> Vec<StaticRegion> {
         .collect()
 }
 
+/// The hard clearance of `[controller.avoidance]` (`rows` = 0: off): the static
+/// keep-out regions grown by `min_clearance`, and the slack weight, 100 times
+/// the largest avoidance weight μ and at least the exact-penalty weight ρ, so the
+/// QP gives up clearance only where no plan keeps it.
+fn clearance_of(av: &AvoidanceConfig, d: usize, rows: usize, rho: f64) -> Clearance {
+    if rows == 0 {
+        return Clearance::default();
+    }
+    let r = av.min_clearance;
+    let statics: Vec<HardRegion> = av
+        .regions
+        .iter()
+        .filter_map(|reg| HardRegion::from_region(reg, d, r))
+        .collect();
+    let mu_max = av
+        .regions
+        .iter()
+        .filter_map(|reg| match reg {
+            Region::Sphere { mu, .. }
+            | Region::Ellipsoid { mu, .. }
+            | Region::Box { mu, .. }
+            | Region::KeepInEllipses { mu, .. } => Some(mu.unwrap_or(av.mu)),
+        })
+        .fold(av.mu.max(av.sensed_mu), f64::max);
+    Clearance::new(r, rows, rho.max(100.0 * mu_max), statics)
+}
+
 /// The QP's variable layout: one avoidance slack block of `n_av` variables per
 /// point, a state-bound slack per stage if any state is bounded, a general-row
 /// slack per stage if there are general rows, and one slack per terminal row.
@@ -115,7 +144,13 @@ impl Problem {
         let max_sensed = if d == 3 { av.max_sensed } else { 0 };
         let mut slots: Vec<Slot> = (0..statics.len()).map(Slot::Static).collect();
         slots.extend((0..max_sensed).map(Slot::Sensed));
-        let n_av: usize = slots.iter().map(|s| s.width(&statics).0).sum();
+        let clear_rows = if av.min_clearance > 0.0 {
+            av.clearance_rows
+        } else {
+            0
+        };
+        let n_av: usize = slots.iter().map(|s| s.width(&statics).0).sum::<usize>()
+            + usize::from(clear_rows > 0);
         let lay = layout(&design, n_av);
         let eps2 = av.epsilon == Epsilon::Two;
         let rho = c.solver.soft_weight;
@@ -124,8 +159,16 @@ impl Problem {
             statics: &statics,
             sensed_mu: av.sensed_mu,
             eps2,
+            clear_rows,
         };
-        let (p_csc, q) = cost_rows(&design, &lay, &set, rho);
+        let (p_csc, mut q) = cost_rows(&design, &lay, &set, rho);
+        let clear = clearance_of(av, d, clear_rows, rho);
+        if clear.on() {
+            // the L1 price of each point's clearance slack (the last of its block)
+            for p in 0..design.horizon + 2 {
+                q[lay.av(p) + lay.n_av - 1] = clear.weight;
+            }
+        }
         let cons = constraint_rows(&design, &lay, &outputs, &set);
         let q_base = q.clone();
         let target = design.y_eq.iter().copied().collect();
@@ -162,6 +205,7 @@ impl Problem {
             q_diag,
             r_diag,
             out_terms,
+            clear,
         };
         let t = c.target.clone();
         pb.set_target(&t);

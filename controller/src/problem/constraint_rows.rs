@@ -69,11 +69,13 @@ pub(super) fn constraint_rows(
             r.general_rows(k);
         }
         points[k].slots = r.avoidance(k, &points[k], set, outputs.len());
+        points[k].clear = r.clearance(k, &points[k], set, outputs.len());
         if k == n {
             r.terminal();
         }
     }
     points[n + 1].slots = r.avoidance(n + 1, &points[n + 1], set, outputs.len());
+    points[n + 1].clear = r.clearance(n + 1, &points[n + 1], set, outputs.len());
     r.steady_state_set();
     let (a, a_pos) = r.at.to_csc(r.row, lay.nvar);
     Constraints {
@@ -133,6 +135,7 @@ fn point_maps(design: &Design, lay: &Layout, outputs: &[usize]) -> Vec<PointRows
             cols,
             lmap,
             slots: Vec::new(),
+            clear: Vec::new(),
         });
     }
     points
@@ -333,6 +336,22 @@ impl Rows<'_> {
                 }
             }
         }
+        rows
+    }
+
+    /// The clearance rows of point p: `set.clear_rows` rows on the point's one
+    /// clearance slack (the last variable of its avoidance block), then its sign
+    /// row; nothing when the clearance is off.
+    fn clearance(&mut self, p: usize, pr: &PointRows, set: &SlotSet, d: usize) -> Vec<RowH> {
+        if set.clear_rows == 0 {
+            return Vec::new();
+        }
+        let svar = self.lay.av(p) + self.lay.n_av - 1;
+        let rows = (0..set.clear_rows)
+            .map(|_| self.keep_out_row(pr, svar, false, d))
+            .collect();
+        self.at.push(self.row, svar, -1.0);
+        self.end_row(0.0);
         rows
     }
 

@@ -196,6 +196,9 @@ impl Problem {
             self.point_output(plan, p, &mut y);
             out.avoid += self.avoid_at(&y, sensed);
         }
+        if self.clear.on() {
+            (out.clear, out.clear_deficit) = self.clearance_cost(plan);
+        }
         out
     }
 

@@ -47,6 +47,7 @@ impl Problem {
                     },
                 }
             }
+            self.write_clearance(p, &y, &yeq);
         }
         self.scratch_g = g;
         self.scratch_gr = gr;
@@ -158,7 +159,8 @@ impl Problem {
     /// normalised, |∂/∂y| ≤ 1). For a keep-in slot the σ row is evaluated at the
     /// smallest feasible w_i = max(0, ĝ_i), or holds when every ĝ_i with a
     /// nonzero weight is below −`delta` and b ≥ 0. Vacant sensed slots (0·y − σ ≤ 0)
-    /// carry no penalty and are skipped. When this holds, the convexified
+    /// carry no penalty and are skipped. Every hard-clearance row must be
+    /// strictly inactive too (its vacant rows are). When this holds, the convexified
     /// penalty of the QP is identically zero in a neighbourhood of `z`.
     pub fn penalty_inactive(&self, z: &[f64], delta: f64) -> bool {
         let a = &self.qp.a.nzval;
@@ -201,6 +203,13 @@ impl Problem {
                         v
                     }
                 };
+                if v.is_nan() || v >= -delta {
+                    return false;
+                }
+            }
+            // a clearance row active at z: the QP's minimum may be held by it
+            for rh in &pr.clear {
+                let v = val(pr, rh).0;
                 if v.is_nan() || v >= -delta {
                     return false;
                 }

@@ -17,12 +17,15 @@ use crate::penalty::{KeepIn, KeepOut};
 use crate::qp::QpData;
 
 mod build;
+mod clearance;
 mod constraint_rows;
 mod cost_rows;
 mod evaluate;
 mod linearize;
 #[cfg(test)]
 mod tests;
+
+pub use clearance::Clearance;
 
 /// A plan: inputs, the steady-state parameter θ and the predicted states
 /// (deviation coordinates).
@@ -68,12 +71,20 @@ pub struct CostParts {
     pub soft: f64,
     /// Whether any soft constraint is violated (by more than 1e-7).
     pub slack_active: bool,
+    /// Exact-penalty cost of the hard clearance: its weight times the summed
+    /// deficits (beyond [`CLEAR_TOL`]) of y(1..N) and y_a. 0 when off.
+    ///
+    /// [`CLEAR_TOL`]: crate::clearance::CLEAR_TOL
+    pub clear: f64,
+    /// The largest clearance deficit (m) over y(1..N) and y_a (negative: the
+    /// smallest margin); 0 when off.
+    pub clear_deficit: f64,
 }
 
 impl CostParts {
     /// The total V_N.
     pub fn total(&self) -> f64 {
-        self.stage + self.offset + self.avoid + self.soft
+        self.stage + self.offset + self.avoid + self.soft + self.clear
     }
 }
 
@@ -128,6 +139,8 @@ struct SlotSet<'a> {
     sensed_mu: f64,
     /// ε = 2?
     eps2: bool,
+    /// Clearance rows reserved per point (0: off).
+    clear_rows: usize,
 }
 
 impl SlotSet<'_> {
@@ -178,6 +191,8 @@ struct PointRows {
     /// ∂y_o/∂z_col for each col (first d entries).
     lmap: Vec<[f64; 3]>,
     slots: Vec<SlotRows>,
+    /// The clearance rows (all on the point's one clearance slack).
+    clear: Vec<RowH>,
 }
 
 /// The nonzeros of one avoidance output's rows of C, D and M_y, in ascending
@@ -252,6 +267,8 @@ pub struct Problem {
     r_diag: Option<Vec<f64>>,
     /// The nonzeros of each avoidance output's rows of C, D and M_y.
     out_terms: Vec<OutTerms>,
+    /// The hard clearance (off when its row count is 0).
+    pub clear: clearance::Clearance,
 }
 
 impl Problem {

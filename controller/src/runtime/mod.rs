@@ -396,6 +396,7 @@ impl Runtime {
             tel.status = InputStatus::SafeStop as u32;
             tel.flags = flags;
             self.safe_input(st.values());
+            self.ctrl.clearance_unchecked();
             Input::new(st.seq, &self.safe_cmd, InputStatus::SafeStop)
         } else {
             let out = self
