@@ -3,8 +3,12 @@
 //!
 //! A [`HardRegion`] is an obstacle grown by the clearance r:
 //!
-//! * a ball ‖y − c‖ < r (a sensed sphere becomes the ball of radius r about its
-//!   reported point; a static sphere of radius R the ball of radius R + r);
+//! * a sensed sphere's point c: the ball of radius r about c, widened to the
+//!   half-space nᵀ(y − c) < r, n the unit direction from c to the sensor
+//!   ([`HardRegion::Sensed`]; the sensor reports each obstacle's closest point,
+//!   so the convex obstacle lies behind the plane through c facing the sensor
+//!   and the half-space keeps r from all of it, not only from the point);
+//! * a ball ‖y − c‖ < r (a static sphere of radius R grown to R + r);
 //! * an oriented box grown by r: signed distance sd(y) < r;
 //! * an ellipsoid with every semi-axis grown by r (a superset of the points
 //!   within r of the ellipsoid, so staying out of it keeps the clearance).
@@ -16,7 +20,8 @@
 //! approximation): an iterate that meets the linearised rows meets the true
 //! constraint. For a ball, n = (ȳ − c)/‖ȳ − c‖ gives the tangent plane, the
 //! linearisation of ‖y − c‖² ≥ r² about ȳ rescaled to the point where it
-//! touches the ball.
+//! touches the ball. A sensed point's region is a half-space already: its row
+//! is exact.
 
 use common::msg::{Obstacle, ObstacleKind};
 use common::scenario::Region;
@@ -30,6 +35,18 @@ pub const CLEAR_TOL: f64 = 1e-5;
 /// An obstacle grown by the clearance, in the d ≤ 3 avoidance outputs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum HardRegion {
+    /// A sensed point c, seen from the sensor position s: n = (s − c)/‖s − c‖,
+    /// nᵀ(y − c) < r. The point is the closest one of a convex obstacle to the
+    /// sensor, so that obstacle lies behind the plane through c facing s: this
+    /// region holds it grown by r, and it holds the ball of radius r about c.
+    Sensed {
+        /// The reported point.
+        c: [f64; 3],
+        /// Unit normal towards the sensor.
+        n: [f64; 3],
+        /// Clearance.
+        r: f64,
+    },
     /// ‖y − c‖ < r.
     Ball {
         /// Centre.
@@ -152,13 +169,25 @@ impl HardRegion {
         }
     }
 
-    /// A sensed obstacle (validated here) grown by `r`: a sphere becomes the
-    /// ball of radius `r` about its reported point.
-    pub fn from_obstacle(ob: &Obstacle, r: f64) -> Option<HardRegion> {
+    /// A sensed obstacle (validated here) grown by `r`, seen from the sensor at
+    /// `s`: a sphere is its reported point ([`HardRegion::Sensed`]; the ball of
+    /// radius `r` about it when s is at the point).
+    pub fn from_obstacle(ob: &Obstacle, r: f64, s: &[f64; 3]) -> Option<HardRegion> {
         let kind = ob.check().ok()?;
         let m = &ob.matrix;
         match kind {
-            ObstacleKind::Sphere => Some(HardRegion::Ball { c: ob.center, r }),
+            ObstacleKind::Sphere => {
+                let c = ob.center;
+                let v = [s[0] - c[0], s[1] - c[1], s[2] - c[2]];
+                if dot(&v, &v, 3).sqrt() <= 1e-9 {
+                    return Some(HardRegion::Ball { c, r });
+                }
+                Some(HardRegion::Sensed {
+                    c,
+                    n: unit(v, 3),
+                    r,
+                })
+            }
             ObstacleKind::Box => Some(HardRegion::Box {
                 c: ob.center,
                 h: ob.half_extents,
@@ -176,6 +205,7 @@ impl HardRegion {
     /// (for the ellipsoid, 1 − √q scaled by the smallest semi-axis: its sign is exact).
     pub fn deficit(&self, y: &[f64; 3], d: usize) -> f64 {
         match self {
+            HardRegion::Sensed { c, n, r } => r - (0..d).map(|i| n[i] * (y[i] - c[i])).sum::<f64>(),
             HardRegion::Ball { c, r } => {
                 let s: f64 = (0..d).map(|i| (y[i] - c[i]).powi(2)).sum();
                 r - s.sqrt()
@@ -209,6 +239,7 @@ impl HardRegion {
     /// outward direction at ȳ.
     pub fn halfspace(&self, ybar: &[f64; 3], d: usize) -> ([f64; 3], f64) {
         match self {
+            HardRegion::Sensed { c, n, r } => (*n, dot(n, c, d) + r),
             HardRegion::Ball { c, r } => {
                 let mut v = [0.0; 3];
                 for i in 0..d {
@@ -260,7 +291,11 @@ mod tests {
 
     fn regions() -> Vec<HardRegion> {
         let c = 30f64.to_radians();
-        let rot = [[c.cos(), -c.sin(), 0.0], [c.sin(), c.cos(), 0.0], [0.0, 0.0, 1.0]];
+        let rot = [
+            [c.cos(), -c.sin(), 0.0],
+            [c.sin(), c.cos(), 0.0],
+            [0.0, 0.0, 1.0],
+        ];
         let e = [[0.25, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 4.0]];
         vec![
             HardRegion::Ball {
@@ -274,6 +309,12 @@ mod tests {
                 r: 1.0,
             },
             HardRegion::ellipsoid([0.5, 0.0, -1.0], &e, 3, 1.0).unwrap(),
+            HardRegion::from_obstacle(
+                &Obstacle::sphere([2.0, 2.0, 0.0], 2.0),
+                1.0,
+                &[4.0, 1.0, 1.0],
+            )
+            .unwrap(),
         ]
     }
 
@@ -308,13 +349,23 @@ mod tests {
         assert!((reg.deficit(&[0.6, 0.8, 0.0], 3)).abs() < 1e-12);
     }
 
-    /// A sensed sphere is a ball of the clearance about its reported point.
+    /// A sensed point keeps the clearance to the plane through it facing the
+    /// sensor, which holds the ball of the clearance about the point and the
+    /// convex obstacle whose closest point it is.
     #[test]
-    fn sensed_sphere_becomes_a_ball_about_its_point() {
+    fn sensed_point_keeps_the_clearance_to_its_supporting_plane() {
         let ob = Obstacle::sphere([1.0, 2.0, 3.0], 2.0);
-        let reg = HardRegion::from_obstacle(&ob, 0.5).unwrap();
+        let reg = HardRegion::from_obstacle(&ob, 0.5, &[4.0, 2.0, 3.0]).unwrap();
+        assert!(matches!(reg, HardRegion::Sensed { n, .. } if n == [1.0, 0.0, 0.0]));
+        // the box x ≤ 1 whose closest point to the sensor is c: every point of
+        // it, and every point within 0.5 of the ball about c, is in the region
+        for y in [[1.0, -5.0, 3.0], [0.0, 9.0, -4.0], [1.4, 2.2, 3.1]] {
+            assert!(reg.deficit(&y, 3) > 0.0, "{y:?}");
+        }
+        assert!(reg.deficit(&[1.5, 40.0, 3.0], 3) <= 0.0);
+        let at = HardRegion::from_obstacle(&ob, 0.5, &[1.0, 2.0, 3.0]).unwrap();
         assert_eq!(
-            reg,
+            at,
             HardRegion::Ball {
                 c: [1.0, 2.0, 3.0],
                 r: 0.5

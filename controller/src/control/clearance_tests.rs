@@ -60,7 +60,10 @@ fn unreachable_clearance_stays_solvable_and_reports_its_slack() {
     let mut st = StructuredQp::new(&qp, StructuredOptions::default()).expect("structured");
     st.update(&qp).expect("update");
     let (rc, rs) = (cl.solve(None), st.solve(None));
-    assert!(rc.status.converged() && rs.status.converged(), "{rc:?} {rs:?}");
+    assert!(
+        rc.status.converged() && rs.status.converged(),
+        "{rc:?} {rs:?}"
+    );
     let (oc, os) = (qp.objective(cl.solution()), qp.objective(st.solution()));
     assert!((oc - os).abs() <= 1e-6 * oc.abs().max(1.0), "{oc} vs {os}");
     assert!(qp.violation(st.solution()) <= 1e-6);

@@ -158,7 +158,12 @@ impl Controller {
         self.alt.theta.clone_from(&self.cur.theta);
         self.braking_plan();
         consider(self, ClearAction::Braking, Which::Alt);
-        nearest_steady_theta(&self.pb.design, &self.mx_pinv, &self.dx0, &mut self.alt.theta);
+        nearest_steady_theta(
+            &self.pb.design,
+            &self.mx_pinv,
+            &self.dx0,
+            &mut self.alt.theta,
+        );
         self.braking_plan();
         consider(self, ClearAction::Stop, Which::Alt);
         best

@@ -437,7 +437,7 @@ impl Controller {
         }
         self.load_sensed(sensed, x);
         if self.pb.clear.on() {
-            self.pb.set_sensed_clearance(sensed);
+            self.pb.set_sensed_clearance(sensed, &self.dx0);
         }
         self.build_candidate();
         let mut v_cand = self.pb.cost(&self.cand, &self.sensed);
@@ -535,7 +535,7 @@ impl Controller {
         for s in self.sensed.iter_mut() {
             *s = None;
         }
-        self.pb.set_sensed_clearance(&[]);
+        self.pb.set_sensed_clearance(&[], &self.dx0);
         self.build_candidate();
         self.pb.set_x0(&self.dx0);
         self.pb.linearize(&self.cand, &self.sensed);

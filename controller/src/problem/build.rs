@@ -3,10 +3,10 @@
 
 use common::scenario::{AvoidanceConfig, Epsilon, Region, Scenario};
 
+use super::clearance::Clearance;
 use super::constraint_rows::constraint_rows;
 use super::cost_rows::cost_rows;
 use super::evaluate::diagonal_of;
-use super::clearance::Clearance;
 use super::{OutTerms, Problem, Slot, SlotSet, StaticRegion};
 use crate::clearance::HardRegion;
 use crate::design::Design;
@@ -106,11 +106,11 @@ fn clearance_of(av: &AvoidanceConfig, d: usize, rows: usize, rho: f64) -> Cleara
     let mu_max = av
         .regions
         .iter()
-        .filter_map(|reg| match reg {
+        .map(|reg| match reg {
             Region::Sphere { mu, .. }
             | Region::Ellipsoid { mu, .. }
             | Region::Box { mu, .. }
-            | Region::KeepInEllipses { mu, .. } => Some(mu.unwrap_or(av.mu)),
+            | Region::KeepInEllipses { mu, .. } => mu.unwrap_or(av.mu),
         })
         .fold(av.mu.max(av.sensed_mu), f64::max);
     Clearance::new(r, rows, rho.max(100.0 * mu_max), statics)
@@ -149,8 +149,8 @@ impl Problem {
         } else {
             0
         };
-        let n_av: usize = slots.iter().map(|s| s.width(&statics).0).sum::<usize>()
-            + usize::from(clear_rows > 0);
+        let n_av: usize =
+            slots.iter().map(|s| s.width(&statics).0).sum::<usize>() + usize::from(clear_rows > 0);
         let lay = layout(&design, n_av);
         let eps2 = av.epsilon == Epsilon::Two;
         let rho = c.solver.soft_weight;

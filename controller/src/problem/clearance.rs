@@ -51,15 +51,16 @@ impl Clearance {
         self.rows > 0
     }
 
-    /// Replaces the sensed regions by `obs` grown by r (invalid primitives and
-    /// those beyond `MAX_OBSTACLES` skipped; none unless the outputs are 3-D).
-    pub fn set_sensed(&mut self, obs: &[Obstacle], d: usize) {
+    /// Replaces the sensed regions by `obs` grown by r, seen from the sensor at
+    /// `s` (invalid primitives and those beyond `MAX_OBSTACLES` skipped; none
+    /// unless the outputs are 3-D).
+    pub fn set_sensed(&mut self, obs: &[Obstacle], d: usize, s: &[f64; 3]) {
         self.sensed.clear();
         if !self.on() || d != 3 {
             return;
         }
         for ob in obs.iter().take(MAX_OBSTACLES) {
-            if let Some(reg) = HardRegion::from_obstacle(ob, self.r) {
+            if let Some(reg) = HardRegion::from_obstacle(ob, self.r, s) {
                 self.sensed.push(reg);
             }
         }
@@ -159,9 +160,18 @@ impl Problem {
         self.clearance_cost(plan).1
     }
 
-    /// Loads the sensed obstacles of this step into the clearance.
-    pub fn set_sensed_clearance(&mut self, obs: &[Obstacle]) {
+    /// Loads the sensed obstacles of this step into the clearance, seen from
+    /// the avoidance output of the state `dx0` (deviation; the sensor position).
+    pub fn set_sensed_clearance(&mut self, obs: &[Obstacle], dx0: &[f64]) {
         let d = self.d();
-        self.clear.set_sensed(obs, d);
+        let dsg = &self.design;
+        let mut s = [0.0; 3];
+        for (oi, &o) in self.outputs.iter().enumerate() {
+            s[oi] = dsg.y_eq[o]
+                + (0..dsg.nx.min(dx0.len()))
+                    .map(|j| dsg.c[(o, j)] * dx0[j])
+                    .sum::<f64>();
+        }
+        self.clear.set_sensed(obs, d, &s);
     }
 }
