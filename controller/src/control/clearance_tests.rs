@@ -114,3 +114,13 @@ fn clearance_is_off_by_default() {
     let (a, b) = (c.problem().qp.layout.n_av, on.problem().qp.layout.n_av);
     assert_eq!(b, a + 1);
 }
+
+/// The window-wall scenario loads with its map and its clearance.
+#[test]
+fn window_wall_scenario_is_valid() {
+    let s = crate::testing::load("uav_window.toml");
+    assert_eq!(s.controller.avoidance.min_clearance, 1.0);
+    assert!(s.map_path().is_some_and(|p| p.is_file()));
+    let map = common::map::Map::load(&s.map_path().unwrap()).expect("map");
+    assert_eq!(map.obstacles.len(), 4);
+}
