@@ -9,8 +9,10 @@
 //! * [`safety`] — the true geometry a run is judged against ([`nearest`]: the exact
 //!   nearest-distance query it uses for the plate boundary);
 //! * [`summary`] — the keys of `summary.json` ([`summary::summarize`]);
-//! * [`plots`] — the PNG figures ([`plots::write_plots`]).
+//! * [`plots`] — the PNG figures ([`plots::write_plots`]);
+//! * [`mcap`] — `run.mcap`, the records for Foxglove ([`mcap::write_run_mcap`]).
 
+pub mod mcap;
 pub mod nearest;
 pub mod plots;
 pub mod records;

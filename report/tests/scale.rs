@@ -1,5 +1,6 @@
 //! `tmpc-report` on a long synthetic run: the summary and the pictures of 200 000
 //! samples come out (the report is O(n log n) in the run length; no timing is asserted).
+//! `run.mcap` is left out (`--no-mcap`; `tests/mcap.rs` covers it).
 //! `TMPC_REPORT_SAMPLES` changes the length.
 
 use std::fmt::Write as _;
@@ -67,7 +68,7 @@ fn report(scenario: &Path, dir: &Path) -> Value {
         .arg(scenario)
         .arg("--out")
         .arg(dir)
-        .args(["--process", "plant-sim=0"])
+        .args(["--process", "plant-sim=0", "--no-mcap"])
         .output()
         .expect("run tmpc-report");
     let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");

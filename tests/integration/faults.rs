@@ -198,6 +198,7 @@ fn restart_policy_restarts_the_plant_without_restarting_the_controller() {
 /// same prefix; the running controller carries on with the new plant (no restart).
 #[test]
 fn plant_swap_python_to_plant_sim_on_the_same_prefix() {
+    let python = crate::python_env::python();
     ensure_binaries();
     let out = temp_out("fault-swap");
     let ex = repo().join("examples/python_plant");
@@ -229,7 +230,7 @@ fn plant_swap_python_to_plant_sim_on_the_same_prefix() {
     let mut ctrl = spawn(&bin_dir().join("controller"), &[], &out, "controller.log");
     let py_out = out.join("python");
     std::fs::create_dir_all(&py_out).unwrap();
-    let mut py = spawn(Path::new("python3"), &["plant.py"], &py_out, "python.log");
+    let mut py = spawn(&python, &["plant.py"], &py_out, "python.log");
     wait_rows(&out.join("controller.csv"), 20, Duration::from_secs(60));
     // Stop the Python plant hard (a graceful stop would publish FINAL and end the run),
     // then swap in plant-sim on the same prefix.

@@ -6,6 +6,7 @@
 //!   (judged by the independent `tmpc-report` on the plant's true trajectory);
 //! * two lockstep runs give bit-identical trajectories;
 //! * a short UAV run on the cluttered map senses obstacles and never collides;
+//! * both runs' `run.mcap` read back complete ([`crate::run_mcap`]);
 //! * a short realtime UAV run reports loop latency;
 //! * a set-point sent to a running controller is taken.
 
@@ -13,6 +14,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
+use crate::run_mcap;
 use crate::support::{
     bin_dir, ensure_binaries, read_json, scenario_copy, supervise, temp_out, unique, wait_limited,
 };
@@ -57,9 +59,11 @@ fn ball_plate_t1_through_processes() {
         "trajectory.png",
         "errors.png",
         "inputs.png",
+        "run.mcap",
     ] {
         assert!(out.join(p).is_file(), "missing {p}");
     }
+    run_mcap::check_run_mcap(&out);
 }
 
 #[test]
@@ -152,6 +156,7 @@ fn uav_short_run_senses_and_avoids() {
     let ctrl = std::fs::read_to_string(out.join("controller.csv")).expect("controller.csv");
     assert_eq!(ctrl.lines().count(), 302, "one telemetry row per step");
     assert!(out.join("obstacles.png").is_file());
+    run_mcap::check_run_mcap(&out);
 }
 
 #[test]

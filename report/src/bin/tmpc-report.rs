@@ -17,7 +17,7 @@ use report::summary::{ProcessStatus, Records, summarize_records};
 /// dir and writes there summary.json (tracking error, arrival, collisions and clearance
 /// against the true geometry, deadline misses, fallbacks, timing percentiles, process
 /// exit codes; `ok` and its reasons) and trajectory.png, errors.png, inputs.png and
-/// (with a sensor) obstacles.png. Prints the summary; exits 0 if the run is ok, 1 if
+/// (with a sensor) obstacles.png, and run.mcap (the records for Foxglove). Prints the summary; exits 0 if the run is ok, 1 if
 /// not, 2 on error (summary.json not written, with the file named).
 ///
 /// ok: every process started and exited 0, the records reach the scenario's duration,
@@ -39,6 +39,9 @@ struct Args {
     /// Skip the pictures.
     #[arg(long)]
     no_plots: bool,
+    /// Skip run.mcap.
+    #[arg(long)]
+    no_mcap: bool,
 }
 
 fn run(a: Args) -> Result<bool> {
@@ -49,6 +52,11 @@ fn run(a: Args) -> Result<bool> {
         && let Err(e) = report::plots::write_plots(&s, &a.out, &rec.traj, &rec.ctrl)
     {
         summary.reasons.push(format!("pictures not written: {e:#}"));
+    }
+    if !a.no_mcap
+        && let Err(e) = report::mcap::write_run_mcap(&s, &a.out, &rec)
+    {
+        summary.reasons.push(format!("run.mcap not written: {e:#}"));
     }
     let text = serde_json::to_string_pretty(&summary)? + "\n";
     write_atomic(&a.out.join("summary.json"), text.as_bytes())?;
