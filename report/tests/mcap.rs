@@ -1,7 +1,8 @@
 //! `run.mcap` from `tmpc-report` on synthetic records, read back with the `mcap` crate:
 //! every topic present with its Foxglove or `tmpc.*` schema, one message per CSV row,
 //! log times never decreasing (per topic and over the whole file), the scene built from
-//! the scenario's map (boxes) or plate (ellipses); `--no-mcap` writes none.
+//! the scenario's map (boxes) or plate (ellipses); a sensor run without `obstacles.csv`
+//! still gets the file; `--no-mcap` writes none.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -209,5 +210,19 @@ fn no_mcap_writes_none() {
     write_records(&dir, 5, (8, 2, 2), 2, false);
     report(&scenario("ball_plate_t1"), &dir, &["--no-mcap"]);
     assert!(!dir.join("run.mcap").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_sensor_run_without_its_obstacle_record_has_no_obstacles_topic() {
+    let dir = run_dir("nosensed");
+    write_records(&dir, 10, (12, 4, 4), 2, false);
+    let s = report(&scenario("uav_cluttered"), &dir, &[]);
+    assert!(
+        !s["reasons"].to_string().contains("run.mcap"),
+        "{}",
+        s["reasons"]
+    );
+    check(&dir, 10, 2, false);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -85,11 +85,11 @@ pub fn line(kind: LineType, points: &[[f64; 3]], thickness: f64, c: &Value) -> V
 /// The primitives of one entity.
 #[derive(Debug, Default)]
 pub struct Primitives {
-    /// Cube primitives ([`cube`]).
+    /// Cube primitives ([`cube()`]).
     pub cubes: Vec<Value>,
-    /// Sphere primitives ([`sphere`]).
+    /// Sphere primitives ([`sphere()`]).
     pub spheres: Vec<Value>,
-    /// Line primitives ([`line`]).
+    /// Line primitives ([`line()`]).
     pub lines: Vec<Value>,
 }
 

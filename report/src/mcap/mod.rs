@@ -37,7 +37,7 @@ use common::record::write_atomic;
 use common::scenario::Scenario;
 use serde_json::Value;
 
-use self::foxglove::{FRAME_TRANSFORM, SCENE_UPDATE, scene_update};
+use self::foxglove::scene_update;
 use self::track::Track;
 use crate::safety::Safety;
 use crate::summary::Records;
@@ -159,7 +159,7 @@ fn metadata(s: &Scenario) -> ::mcap::records::Metadata {
 }
 
 /// Writes `out/run.mcap` from the run's records (atomically: a complete file or none).
-/// `obstacles.csv` is read when the scenario has a sensor.
+/// `obstacles.csv` is read when the scenario has a sensor and the file exists.
 pub fn write_run_mcap(s: &Scenario, out: &Path, rec: &Records) -> Result<Written> {
     let safety = Safety::from_scenario(s)?;
     let model = models::build_model(&s.plant, false)?;
@@ -169,10 +169,12 @@ pub fn write_run_mcap(s: &Scenario, out: &Path, rec: &Records) -> Result<Written
         Err(_) if rec.ctrl.is_empty() => None,
         Err(e) => return Err(e),
     };
-    let sets = if s.sensor.is_some() {
-        sensed::read_sensed(&out.join("obstacles.csv"))?
+    // A run with a sensor whose lidar-sim never wrote its record has no obstacles topic.
+    let obstacles = out.join("obstacles.csv");
+    let sets = if s.sensor.is_some() && obstacles.is_file() {
+        Some(sensed::read_sensed(&obstacles)?)
     } else {
-        Vec::new()
+        None
     };
     let opts = ::mcap::WriteOptions::new()
         .compression(Some(::mcap::Compression::Zstd))
@@ -182,7 +184,6 @@ pub fn write_run_mcap(s: &Scenario, out: &Path, rec: &Records) -> Result<Written
         foxglove::scene_update_schema(),
         foxglove::frame_transform_schema(),
     );
-    debug_assert!(scene["title"] == SCENE_UPDATE && tf["title"] == FRAME_TRANSFORM);
     let ts = s.controller.ts;
     let mut ch = Channels {
         w: &mut w,
@@ -240,7 +241,7 @@ pub fn write_run_mcap(s: &Scenario, out: &Path, rec: &Records) -> Result<Written
             pos.setpoints(t, ts),
         )?);
     }
-    if s.sensor.is_some() {
+    if let Some(sets) = &sets {
         let items = sets.iter().map(move |set| {
             let t = log_time(set.seq as f64 * ts);
             (t, scene_update(vec![scene::sensed(t, &set.spheres)]))

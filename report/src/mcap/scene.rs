@@ -2,7 +2,7 @@
 //! bounds; the plate's ellipses; static keep-out regions), the vehicle's body, its path,
 //! the sensed spheres, and the artificial output y_a beside the target.
 //!
-//! Positions are in [`MAP_FRAME`](super::foxglove::MAP_FRAME): the map's coordinates
+//! Positions are in frame `map`: the map's coordinates
 //! for a run with a sensor (the state's `sensor.position_indices`), else the avoidance
 //! outputs (two outputs lie in the plane z = 0).
 
