@@ -308,7 +308,12 @@ pub fn run(opts: &RunOptions) -> Result<()> {
     let _guards = ports.attach(&ws)?;
 
     let csv_path = out.join("controller.csv");
-    let mut rec = Recorder::new(RowFile::create(&csv_path)?, ny, nu)?;
+    let mut rec = Recorder::with_columns(
+        RowFile::create(&csv_path)?,
+        ny,
+        nu,
+        &rt.escape().columns(),
+    )?;
     std::fs::write(out.join(".ready-controller"), b"ready\n").context("write ready file")?;
     tracing::info!("ready");
 
@@ -403,7 +408,8 @@ fn serve(
                 timing.note(st.stamp_ns, t_wake, input.stamp_ns, tel.solve_ns);
                 tel.stamp_ns = monotonic_ns();
                 ports.tel_tx.send(&tel)?;
-                rec.record(st.t_sim_ns as f64 * 1e-9, rt.last_staleness(), &input, &tel)?;
+                let t = st.t_sim_ns as f64 * 1e-9;
+                rec.record_with(t, rt.last_staleness(), &input, &tel, rt.escape().values())?;
                 progress.update(&st, &tel, rt.counters());
             }
             Answer::Duplicate(mut input) => {
@@ -429,6 +435,13 @@ fn write_summary(out: &Path, rt: &Runtime, timing: &LoopTiming) -> Result<()> {
             "qp_counters".into(),
             serde_json::to_value(rt.controller().solver_counters())?,
         );
+        m.insert(
+            "stall".into(),
+            serde_json::to_value(rt.escape().stall_report())?,
+        );
+        if let Some(e) = rt.escape().escape_report() {
+            m.insert("escape".into(), serde_json::to_value(e)?);
+        }
     }
     // The error names the file.
     let text = serde_json::to_string_pretty(&summary)? + "\n";

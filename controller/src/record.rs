@@ -5,7 +5,8 @@
 //! named, which ends the controller with a non-zero exit.
 //!
 //! Header `seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,
-//! cost_offset,cost_avoid`, then `y_a0..`, `target0..` (ny each) and `u0..` (nu).
+//! cost_offset,cost_avoid`, then `y_a0..`, `target0..` (ny each) and `u0..` (nu), then the
+//! extra columns of features that are switched on ([`Recorder::with_columns`]).
 
 use common::msg::{Input, InputStatus, Telemetry};
 
@@ -14,12 +15,19 @@ pub struct Recorder<W: std::io::Write> {
     w: W,
     ny: usize,
     nu: usize,
+    extra: usize,
     rows: u64,
 }
 
 impl<W: std::io::Write> Recorder<W> {
     /// Writes the header and flushes it (an unwritable file fails here, before the run).
-    pub fn new(mut w: W, ny: usize, nu: usize) -> std::io::Result<Self> {
+    pub fn new(w: W, ny: usize, nu: usize) -> std::io::Result<Self> {
+        Self::with_columns(w, ny, nu, &[])
+    }
+
+    /// Like [`Recorder::new`], with `extra` columns after `u0..`, filled by
+    /// [`Recorder::record_with`].
+    pub fn with_columns(mut w: W, ny: usize, nu: usize, extra: &[String]) -> std::io::Result<Self> {
         write!(
             w,
             "seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,cost_offset,cost_avoid"
@@ -33,9 +41,18 @@ impl<W: std::io::Write> Recorder<W> {
         for i in 0..nu {
             write!(w, ",u{i}")?;
         }
+        for name in extra {
+            write!(w, ",{name}")?;
+        }
         writeln!(w)?;
         w.flush()?;
-        Ok(Recorder { w, ny, nu, rows: 0 })
+        Ok(Recorder {
+            w,
+            ny,
+            nu,
+            extra: extra.len(),
+            rows: 0,
+        })
     }
 
     /// Appends one step and flushes it.
@@ -45,6 +62,18 @@ impl<W: std::io::Write> Recorder<W> {
         stale: u64,
         input: &Input,
         tel: &Telemetry,
+    ) -> std::io::Result<()> {
+        self.record_with(t, stale, input, tel, &[])
+    }
+
+    /// Appends one step with the values of the extra columns (missing ones empty).
+    pub fn record_with(
+        &mut self,
+        t: f64,
+        stale: u64,
+        input: &Input,
+        tel: &Telemetry,
+        extra: &[f64],
     ) -> std::io::Result<()> {
         let status = InputStatus::from_u32(tel.status).map_or("unknown", InputStatus::name);
         write!(
@@ -72,6 +101,12 @@ impl<W: std::io::Write> Recorder<W> {
         }
         for i in 0..self.nu {
             write!(self.w, ",{:.9}", input.u[i])?;
+        }
+        for i in 0..self.extra {
+            match extra.get(i) {
+                Some(v) => write!(self.w, ",{v}")?,
+                None => write!(self.w, ",")?,
+            }
         }
         writeln!(self.w)?;
         self.rows += 1;

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use super::{AvoidanceConfig, SolverConfig};
+use super::{AvoidanceConfig, EscapeConfig, SolverConfig};
 
 /// Discretisation of a continuous prediction model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
@@ -155,6 +155,9 @@ pub struct ControllerConfig {
     /// Settings of the terminal invariant set (used when `terminal = "invariant_set"`).
     #[serde(default)]
     pub invariant_set: InvariantSetConfig,
+    /// Stall detection and detours out of the avoidance penalty's local minima.
+    #[serde(default)]
+    pub escape: EscapeConfig,
 }
 
 /// `[controller.invariant_set]`: offline computation of Ω_tᵃ and its cache.

@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 
 mod avoidance;
 mod controller;
+mod escape;
 pub mod limits;
 mod plant;
 mod run;
@@ -38,6 +39,7 @@ pub use controller::{
     ControllerConfig, Discretization, GeneralRows, InvariantSetConfig, LinPoint, SetpointChange,
     Terminal, Weight,
 };
+pub use escape::{EscapeConfig, MAX_ESCAPE_CELLS, MAX_ESCAPE_MEMORY, MAX_STALL_WINDOW_SAMPLES};
 pub use plant::{
     BallPlateParams, FailsafeKind, LinearParams, ModelKind, NoiseConfig, PlantConfig,
     QuadrotorParams, TimeDomain,

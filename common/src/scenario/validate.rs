@@ -3,6 +3,7 @@
 
 use serde::Serialize;
 
+use super::{MAX_ESCAPE_MEMORY, MAX_STALL_WINDOW_SAMPLES};
 use super::limits::{
     MAX_LOCKSTEP_TIMEOUT_MS, MAX_SENSOR_RATE_HZ, MAX_SUBSTEPS, MAX_TS_S, MEMORY_CAP_BYTES,
     MIN_QP_ITERATIONS, MIN_SENSOR_RATE_HZ, MIN_TS_S,
@@ -370,6 +371,7 @@ impl Scenario {
         validate_timing(c, self.run.mode)?;
         validate_avoidance(c, ny, self.sensor.is_some())?;
         validate_solver(&c.solver)?;
+        validate_escape(c, ny, self.sensor.is_some())?;
         validate_rank_condition(&self.plant)
     }
 
@@ -655,6 +657,64 @@ fn validate_solver(s: &SolverConfig) -> Res {
         return Err(invalid("controller.solver.qp_max_iter", 0, "must be ≥ 1"));
     }
     check_pos("controller.solver.soft_weight", s.soft_weight)?;
+    Ok(())
+}
+
+/// `[controller.escape]`: thresholds, memory and planner settings; a detour needs
+/// a sensor (the memory is fed by it) and 2 or 3 avoidance outputs (the grid).
+fn validate_escape(c: &ControllerConfig, ny: usize, has_sensor: bool) -> Res {
+    let e = &c.escape;
+    let f = |k: &str| format!("controller.escape.{k}");
+    check_pos(&f("stall_window_s"), e.stall_window_s)?;
+    if e.stall_window_s / c.ts < 2.0 || e.stall_window_s / c.ts > MAX_STALL_WINDOW_SAMPLES {
+        return Err(invalid(
+            f("stall_window_s"),
+            format!("{}", e.stall_window_s),
+            format!("must span 2 … {MAX_STALL_WINDOW_SAMPLES} samples of Ts = {} s", c.ts),
+        ));
+    }
+    check_pos(&f("stall_motion_m"), e.stall_motion_m)?;
+    check_pos(&f("stall_offset_m"), e.stall_offset_m)?;
+    check_nonneg(&f("stall_contact_m"), e.stall_contact_m)?;
+    if e.memory_size == 0 || e.memory_size > MAX_ESCAPE_MEMORY {
+        return Err(invalid(
+            f("memory_size"),
+            e.memory_size,
+            format!("must be in 1..={MAX_ESCAPE_MEMORY}"),
+        ));
+    }
+    check_pos(&f("memory_merge_m"), e.memory_merge_m)?;
+    check_pos(&f("memory_max_age_s"), e.memory_max_age_s)?;
+    check_nonneg(&f("clearance_m"), e.clearance_m)?;
+    check_pos(&f("cell_m"), e.cell_m)?;
+    check_pos(&f("planner_budget_ms"), e.planner_budget_ms)?;
+    let budget_ms = c.budget_s() * 1e3;
+    if e.planner_budget_ms > 0.5 * budget_ms {
+        return Err(invalid(
+            f("planner_budget_ms"),
+            format!("{}", e.planner_budget_ms),
+            format!("must be ≤ half the step budget ({budget_ms} ms): the MPC keeps the rest"),
+        ));
+    }
+    check_pos(&f("replan_s"), e.replan_s)?;
+    check_pos(&f("lookahead_m"), e.lookahead_m)?;
+    if e.enabled {
+        if !has_sensor {
+            return Err(invalid(
+                f("enabled"),
+                true,
+                "a detour needs a [sensor]: the memory is fed by the sensed obstacles",
+            ));
+        }
+        let d = c.avoidance_outputs(ny).len();
+        if !(2..=3).contains(&d) {
+            return Err(invalid(
+                f("enabled"),
+                true,
+                format!("the planner's grid needs 2 or 3 avoidance outputs, got {d}"),
+            ));
+        }
+    }
     Ok(())
 }
 

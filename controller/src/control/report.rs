@@ -66,5 +66,6 @@ impl std::fmt::Display for DesignReport {
 /// Builds the design and the QP, and reports sizes and checks.
 pub fn check_scenario(s: &Scenario) -> Result<DesignReport, DesignError> {
     let c = Controller::from_scenario(s)?;
+    crate::escape::Escape::new(s, c.design())?;
     Ok(c.report())
 }

@@ -35,6 +35,7 @@ use common::token::RunToken;
 
 use crate::control::{Controller, Status};
 use crate::design::DesignError;
+use crate::escape::Escape;
 
 pub use checks::{Admission, OutputBox, SETPOINT_LIMIT};
 pub use counters::{Counters, RejectKind, Rejection};
@@ -98,12 +99,15 @@ pub struct Runtime {
     throttle: Throttle,
     flags: u32,
     last_stale: u64,
+    /// Stall detection and detours: chooses the set-point the MPC is given.
+    escape: Escape,
 }
 
 impl Runtime {
     /// Builds the controller for a validated scenario.
     pub fn new(s: &Scenario) -> Result<Runtime, DesignError> {
         let ctrl = Controller::from_scenario(s)?;
+        let escape = Escape::new(s, ctrl.design())?;
         let (nx, nu, ny) = s.plant.dims();
         // Realtime: the plant's timer advances it every Ts; a tick may be late by its
         // jitter, so one extra sample plus 2 ms is tolerated. Lockstep: the plant
@@ -145,6 +149,7 @@ impl Runtime {
             throttle: Throttle::default(),
             flags: 0,
             last_stale: 0,
+            escape,
             ctrl,
         })
     }
@@ -207,6 +212,11 @@ impl Runtime {
     /// Whether the scenario has a sensor (so obstacle sets are expected).
     pub fn has_sensor(&self) -> bool {
         self.has_sensor
+    }
+
+    /// The escape layer (stall detection, memory, detours).
+    pub fn escape(&self) -> &Escape {
+        &self.escape
     }
 
     /// The underlying controller.
@@ -324,6 +334,7 @@ impl Runtime {
         self.last_stale = 0;
         self.safe_x_valid = false;
         self.safe_u.copy_from_slice(&self.plant_safe_u);
+        self.escape.reset();
     }
 
     /// Answers a state: screens ([`Runtime::admit_state`]), takes
@@ -398,9 +409,18 @@ impl Runtime {
             self.safe_input(st.values());
             Input::new(st.seq, &self.safe_cmd, InputStatus::SafeStop)
         } else {
+            // The escape layer may put a waypoint in the target's place; its planner's
+            // time comes out of the step's budget.
+            let (set_point, planner) =
+                self.escape
+                    .set_point(t, st.values(), &self.obstacles, &self.target);
+            let budget = self.budget.saturating_sub(planner);
             let out = self
                 .ctrl
-                .step(st.values(), &self.obstacles, &self.target, self.budget);
+                .step(st.values(), &self.obstacles, set_point, budget);
+            flags |= self
+                .escape
+                .observe(t, st.values(), out, &self.obstacles, &self.target);
             let status: InputStatus = out.status.into();
             match out.status {
                 Status::Optimal => self.counters.optimal += 1,
