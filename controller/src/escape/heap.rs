@@ -17,7 +17,7 @@ impl CellHeap {
     pub fn new(n: usize) -> CellHeap {
         CellHeap {
             heap: Vec::with_capacity(n),
-            key: vec![0.0; n],
+            key: vec![f32::INFINITY; n],
             pos: vec![ABSENT; n],
         }
     }

@@ -177,11 +177,12 @@ impl Planner {
             spec,
             clearance: clearance as f32,
             bound_clear,
-            clear: vec![0.0; n],
-            g: vec![0.0; n],
-            parent: vec![0; n],
-            seen: vec![0; n],
-            closed: vec![0; n],
+            // Non-zero fills touch every page now, not on the first plan.
+            clear: vec![f32::INFINITY; n],
+            g: vec![f32::INFINITY; n],
+            parent: vec![u32::MAX; n],
+            seen: vec![u32::MAX; n],
+            closed: vec![u32::MAX; n],
             generation: 0,
             open: CellHeap::new(n),
             balls: Vec::with_capacity(memory),
@@ -209,7 +210,7 @@ impl Planner {
         self.path.clear();
         self.open.clear();
         self.generation = self.generation.wrapping_add(1);
-        if self.generation == 0 {
+        if self.generation == 0 || self.generation == u32::MAX {
             // Stamps wrapped: clear them once so no stale stamp matches.
             self.seen.fill(0);
             self.closed.fill(0);
