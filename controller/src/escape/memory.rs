@@ -56,6 +56,11 @@ impl Memory {
         &self.entries
     }
 
+    /// Coordinates used (the avoidance outputs, ≤ 3).
+    pub fn dims(&self) -> usize {
+        self.d
+    }
+
     /// Capacity (fixed).
     pub fn capacity(&self) -> usize {
         self.capacity
