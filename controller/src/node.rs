@@ -308,12 +308,8 @@ pub fn run(opts: &RunOptions) -> Result<()> {
     let _guards = ports.attach(&ws)?;
 
     let csv_path = out.join("controller.csv");
-    let mut rec = Recorder::with_columns(
-        RowFile::create(&csv_path)?,
-        ny,
-        nu,
-        &rt.escape().columns(),
-    )?;
+    let mut rec =
+        Recorder::with_columns(RowFile::create(&csv_path)?, ny, nu, &rt.escape().columns())?;
     std::fs::write(out.join(".ready-controller"), b"ready\n").context("write ready file")?;
     tracing::info!("ready");
 

@@ -74,3 +74,62 @@ pub const MAX_ESCAPE_MEMORY: usize = 65_536;
 pub const MAX_STALL_WINDOW_SAMPLES: f64 = 100_000.0;
 /// The largest planner grid (cells); each cell costs 28 bytes.
 pub const MAX_ESCAPE_CELLS: f64 = 1_000_000.0;
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use crate::scenario::Scenario;
+
+    fn scenarios() -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../scenarios")
+    }
+
+    /// The block scenario with `extra` lines appended to its `[controller.escape]`.
+    fn block_with(extra: &str) -> Result<Scenario, String> {
+        let path = scenarios().join("uav_block.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let text = text.replace(
+            "[controller.escape]\n",
+            &format!("[controller.escape]\n{extra}\n"),
+        );
+        let mut s = Scenario::parse(&text, &path).map_err(|e| e.to_string())?;
+        s.validate().map_err(|e| e.to_string())?;
+        Ok(s)
+    }
+
+    /// Off by default; every bad value is refused naming its key and the value.
+    #[test]
+    fn escape_keys_default_off_and_errors_name_the_key() {
+        let t1 = Scenario::load(scenarios().join("ball_plate_t1.toml")).unwrap();
+        assert!(!t1.controller.escape.enabled);
+        assert_eq!(t1.controller.escape, super::EscapeConfig::default());
+        assert!(block_with("").unwrap().controller.escape.enabled);
+        for (line, key, value) in [
+            ("stall_window_s = 0.0", "stall_window_s", "0"),
+            ("stall_window_s = 0.015", "stall_window_s", "0.015"),
+            ("stall_motion_m = -1.0", "stall_motion_m", "-1"),
+            ("stall_offset_m = nan", "stall_offset_m", "NaN"),
+            ("stall_contact_m = -0.5", "stall_contact_m", "-0.5"),
+            ("memory_size = 100000", "memory_size", "100000"),
+            ("memory_merge_m = 0.0", "memory_merge_m", "0"),
+            ("memory_max_age_s = inf", "memory_max_age_s", "inf"),
+            ("clearance_m = -1.0", "clearance_m", "-1"),
+            ("cell_m = 0.0", "cell_m", "0"),
+            ("planner_budget_ms = 30.0", "planner_budget_ms", "30"),
+            ("replan_s = 0.0", "replan_s", "0"),
+            ("lookahead_m = -3.0", "lookahead_m", "-3"),
+            ("typo = 1", "typo", "typo"),
+            ("memory_size = 1.5", "memory_size", "1.5"),
+        ] {
+            let e = block_with(line).expect_err(line);
+            assert!(
+                e.contains(&format!("controller.escape.{key}"))
+                    || e.contains(&format!("`{key}`"))
+                    || e.contains(&format!("{key} =")),
+                "{line}: {e}"
+            );
+            assert!(e.contains(value), "{line}: {e}");
+        }
+    }
+}

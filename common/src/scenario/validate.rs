@@ -3,7 +3,6 @@
 
 use serde::Serialize;
 
-use super::{MAX_ESCAPE_MEMORY, MAX_STALL_WINDOW_SAMPLES};
 use super::limits::{
     MAX_LOCKSTEP_TIMEOUT_MS, MAX_SENSOR_RATE_HZ, MAX_SUBSTEPS, MAX_TS_S, MEMORY_CAP_BYTES,
     MIN_QP_ITERATIONS, MIN_SENSOR_RATE_HZ, MIN_TS_S,
@@ -12,6 +11,7 @@ use super::{
     ControllerConfig, FailsafeKind, ModelKind, PlantConfig, Region, RunMode, Scenario,
     ScenarioError, SolverConfig, TimeDomain, Weight,
 };
+use super::{MAX_ESCAPE_MEMORY, MAX_STALL_WINDOW_SAMPLES};
 use crate::map::Map;
 use crate::msg::{MAX_INPUT, MAX_OBSTACLES, MAX_OUTPUT, MAX_STATE};
 
@@ -670,7 +670,10 @@ fn validate_escape(c: &ControllerConfig, ny: usize, has_sensor: bool) -> Res {
         return Err(invalid(
             f("stall_window_s"),
             format!("{}", e.stall_window_s),
-            format!("must span 2 … {MAX_STALL_WINDOW_SAMPLES} samples of Ts = {} s", c.ts),
+            format!(
+                "must span 2 … {MAX_STALL_WINDOW_SAMPLES} samples of Ts = {} s",
+                c.ts
+            ),
         ));
     }
     check_pos(&f("stall_motion_m"), e.stall_motion_m)?;

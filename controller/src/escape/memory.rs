@@ -56,11 +56,6 @@ impl Memory {
         &self.entries
     }
 
-    /// Coordinates used (the avoidance outputs, ≤ 3).
-    pub fn dims(&self) -> usize {
-        self.d
-    }
-
     /// Capacity (fixed).
     pub fn capacity(&self) -> usize {
         self.capacity
@@ -170,8 +165,16 @@ mod tests {
         assert_eq!(m.entries().len(), 64);
         assert_eq!(m.entries.as_ptr(), ptr, "storage allocated once");
         assert_eq!(m.evicted, 10_000 - 64);
-        let oldest = m.entries().iter().map(|e| e.center[0]).fold(f64::MAX, f64::min);
-        assert_eq!(oldest, (10_000 - 64) as f64, "the entries seen longest ago went first");
+        let oldest = m
+            .entries()
+            .iter()
+            .map(|e| e.center[0])
+            .fold(f64::MAX, f64::min);
+        assert_eq!(
+            oldest,
+            (10_000 - 64) as f64,
+            "the entries seen longest ago went first"
+        );
     }
 
     /// A surface point seen again refreshes its entry; entries expire with age.
@@ -185,7 +188,11 @@ mod tests {
         assert_eq!(m.entries()[0].radius, 2.5);
         m.observe(5.0, &[Obstacle::sphere([9.0, 2.0, 3.0], 2.0)]);
         m.expire(11.5);
-        assert_eq!(m.entries().len(), 1, "the entry last seen at 1 s is forgotten");
+        assert_eq!(
+            m.entries().len(),
+            1,
+            "the entry last seen at 1 s is forgotten"
+        );
         assert_eq!(m.expired, 1);
         // NaN centres and invalid radii are not remembered.
         m.observe(6.0, &[Obstacle::sphere([f64::NAN, 0.0, 0.0], 1.0)]);

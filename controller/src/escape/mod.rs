@@ -84,8 +84,6 @@ struct Detour {
     /// The path followed (cell centres), the index nearest to y, the last plan's time.
     path: Vec<[f64; 3]>,
     progress: usize,
-    /// Index of the path point after the waypoint.
-    ahead: usize,
     planned_at: f64,
     report: EscapeReport,
 }
@@ -244,7 +242,9 @@ impl Escape {
         }
         self.output(x, &mut y);
         let contact = stall::in_contact(sensed, &y[..d], &ya[..d], out.cost_avoid, self.contact_m);
-        let stalled = self.detector.update(t, &y[..d], &ya[..d], &sp[..d], contact);
+        let stalled = self
+            .detector
+            .update(t, &y[..d], &ya[..d], &sp[..d], contact);
         let Some(dt) = &mut self.detour else {
             return 0;
         };
@@ -328,7 +328,6 @@ impl Detour {
             active: false,
             path: Vec::with_capacity(spec.cells()),
             progress: 0,
-            ahead: 0,
             planned_at: f64::NEG_INFINITY,
             report: EscapeReport {
                 memory_capacity: c.memory_size,
@@ -339,7 +338,14 @@ impl Detour {
 
     /// Remembers what is sensed, starts and runs plans, hands the target back.
     /// Returns the planner's time.
-    fn advance(&mut self, t: f64, y: &[f64], goal: &[f64], sensed: &[Obstacle], stalled: bool) -> Duration {
+    fn advance(
+        &mut self,
+        t: f64,
+        y: &[f64],
+        goal: &[f64],
+        sensed: &[Obstacle],
+        stalled: bool,
+    ) -> Duration {
         self.memory.expire(t);
         self.memory.observe(t, sensed);
         let r = &mut self.report;
@@ -351,10 +357,7 @@ impl Detour {
         }
         let idle = self.planner.state() != PlanState::InProgress;
         let due = t - self.planned_at >= self.replan_s;
-        // A detour is kept while its path ahead keeps the clearance from what is
-        // remembered and the vehicle moves: committing to it avoids flipping between
-        // ways around as the memory grows.
-        if idle && due && (stalled || (self.active && self.path_blocked())) {
+        if idle && due && (stalled || self.active) {
             self.planner.begin(self.memory.entries(), y, goal);
             self.planned_at = t;
             self.report.plans += 1;
@@ -376,7 +379,6 @@ impl Detour {
                 self.path
                     .extend((0..self.planner.path_len()).map(|i| self.planner.path_point(i)));
                 self.progress = 0;
-                self.ahead = 0;
                 if !self.active {
                     self.report.detours += 1;
                 }
@@ -415,7 +417,6 @@ impl Detour {
         for i in best..n - 1 {
             let seg = stall::dist(&self.path[i][..d], &self.path[i + 1][..d]);
             if seg >= left {
-                self.ahead = i + 1;
                 let s = left / seg;
                 for (k, wk) in w.iter_mut().enumerate().take(d) {
                     *wk = self.path[i][k] + s * (self.path[i + 1][k] - self.path[i][k]);
@@ -424,22 +425,7 @@ impl Detour {
             }
             left -= seg;
         }
-        self.ahead = n;
         w
-    }
-
-    /// Whether a point of the path past the waypoint (its last, the target's cell,
-    /// aside) comes closer than the clearance to a remembered ball.
-    fn path_blocked(&self) -> bool {
-        let d = self.memory.dims();
-        let end = self.path.len().saturating_sub(1);
-        let k = 0.5 * self.clearance;
-        self.path[self.ahead.min(end)..end].iter().any(|p| {
-            self.memory
-                .entries()
-                .iter()
-                .any(|b| stall::dist(&p[..d], &b.center[..d]) - b.radius < k)
-        })
     }
 }
 

@@ -37,9 +37,13 @@ pub enum PlanState {
 enum Phase {
     Idle,
     /// Copying the bounds' clearance into the field, from cell `next`.
-    Reset { next: usize },
+    Reset {
+        next: usize,
+    },
     /// Marking remembered ball `next`.
-    Mark { next: usize },
+    Mark {
+        next: usize,
+    },
     Search,
     Done(PlanState),
 }
@@ -204,7 +208,8 @@ impl Planner {
     pub fn begin(&mut self, balls: &[Remembered], start: &[f64], goal: &[f64]) {
         self.balls.clear();
         let room = self.balls.capacity();
-        self.balls.extend_from_slice(&balls[..balls.len().min(room)]);
+        self.balls
+            .extend_from_slice(&balls[..balls.len().min(room)]);
         self.start = self.spec.cell_of(start);
         self.goal = self.spec.cell_of(goal);
         self.path.clear();
@@ -282,7 +287,11 @@ impl Planner {
             if s.n[a] == 1 {
                 continue;
             }
-            let f = |v: f64| ((v - s.lo[a]) / s.cell).floor().clamp(0.0, (s.n[a] - 1) as f64);
+            let f = |v: f64| {
+                ((v - s.lo[a]) / s.cell)
+                    .floor()
+                    .clamp(0.0, (s.n[a] - 1) as f64)
+            };
             lo[a] = f(ball.center[a] - reach) as usize;
             hi[a] = f(ball.center[a] + reach) as usize;
         }
@@ -388,7 +397,10 @@ impl Planner {
         self.path
             .windows(2)
             .map(|w| {
-                let (a, b) = (self.spec.center(w[0] as usize), self.spec.center(w[1] as usize));
+                let (a, b) = (
+                    self.spec.center(w[0] as usize),
+                    self.spec.center(w[1] as usize),
+                );
                 super::stall::dist(&a, &b)
             })
             .sum()

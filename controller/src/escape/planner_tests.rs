@@ -84,15 +84,26 @@ fn assert_path_legal(p: &Planner) {
 fn astar_equals_brute_force_shortest_path_around_a_wall() {
     let mut p = planner();
     let balls = wall();
-    assert_eq!(plan(&mut p, &balls, [3.5, 5.5, 4.5], [17.5, 5.5, 4.5]), PlanState::Found);
+    assert_eq!(
+        plan(&mut p, &balls, [3.5, 5.5, 4.5], [17.5, 5.5, 4.5]),
+        PlanState::Found
+    );
     let reference = brute_force(&p);
     assert!(reference.is_finite());
-    assert!((p.path_length() - reference).abs() < 1e-3, "A* {} vs brute force {reference}", p.path_length());
+    assert!(
+        (p.path_length() - reference).abs() < 1e-3,
+        "A* {} vs brute force {reference}",
+        p.path_length()
+    );
     assert_path_legal(&p);
     // The detour keeps the clearance everywhere but at its ends.
     for i in 1..p.path_len() - 1 {
         let c = p.path[i] as usize;
-        assert!(p.clearance_of(c) >= 1.0, "cell {c} too close: {}", p.clearance_of(c));
+        assert!(
+            p.clearance_of(c) >= 1.0,
+            "cell {c} too close: {}",
+            p.clearance_of(c)
+        );
     }
     // Around the wall's open end (y ≥ 10.8 + 1 m clearance).
     assert!((0..p.path_len()).any(|i| p.path_point(i)[1] > 11.0));
@@ -104,10 +115,17 @@ fn astar_equals_brute_force_shortest_path_around_a_wall() {
 fn astar_climbs_out_of_the_inflated_zone() {
     let mut p = planner();
     let balls = [ball(10.0, 7.0, 4.0, 2.0)];
-    assert_eq!(plan(&mut p, &balls, [7.5, 7.5, 4.5], [17.5, 7.5, 4.5]), PlanState::Found);
+    assert_eq!(
+        plan(&mut p, &balls, [7.5, 7.5, 4.5], [17.5, 7.5, 4.5]),
+        PlanState::Found
+    );
     assert!(p.clearance_of(p.start) < 1.0, "the start is in the zone");
     let reference = brute_force(&p);
-    assert!((p.path_length() - reference).abs() < 1e-3, "A* {} vs {reference}", p.path_length());
+    assert!(
+        (p.path_length() - reference).abs() < 1e-3,
+        "A* {} vs {reference}",
+        p.path_length()
+    );
     assert_path_legal(&p);
 }
 
@@ -121,7 +139,10 @@ fn sealed_wall_has_no_path() {
             balls.push(ball(10.0, y as f64, z as f64, 0.8));
         }
     }
-    assert_eq!(plan(&mut p, &balls, [3.5, 5.5, 4.5], [17.5, 5.5, 4.5]), PlanState::NoPath);
+    assert_eq!(
+        plan(&mut p, &balls, [3.5, 5.5, 4.5], [17.5, 5.5, 4.5]),
+        PlanState::NoPath
+    );
     assert!(brute_force(&p).is_infinite());
 }
 
@@ -153,7 +174,10 @@ fn planar_grid_plans_around_a_disc() {
     assert_eq!(p.moves.len(), 8);
     let balls = [ball(10.0, 7.0, 0.0, 3.0)];
     p.begin(&balls, &[2.0, 7.0], &[18.0, 7.0]);
-    assert_eq!(p.run(Instant::now() + Duration::from_secs(10)), PlanState::Found);
+    assert_eq!(
+        p.run(Instant::now() + Duration::from_secs(10)),
+        PlanState::Found
+    );
     let reference = brute_force(&p);
     assert!((p.path_length() - reference).abs() < 1e-3);
     assert!(p.path_length() > 16.0);

@@ -257,7 +257,10 @@ mod tests {
         for k in 0..2000 {
             let t = k as f64 * 0.01;
             let p = [-2.0 + 0.05 * t, 0.0, 10.0];
-            assert!(!slow.update(t, &p, &p, &target, true), "false alarm at t = {t}");
+            assert!(
+                !slow.update(t, &p, &p, &target, true),
+                "false alarm at t = {t}"
+            );
             assert!(!at_target.update(t, &[13.5, 0.0, 10.0], &target, &target, true));
             assert!(!free.update(t, &[-2.0, 0.0, 10.0], &[-1.9, 0.0, 10.0], &target, false));
         }

@@ -115,7 +115,10 @@ fn with_escape_a_detour_leads_around_the_block_and_hands_the_target_back() {
     let st = r.escape.stall_report();
     assert!(st.episodes >= 1, "{st:?}");
     assert!(!st.stalled_at_end);
-    assert!(e.detours >= 1 && e.paths_found >= 1 && e.handbacks >= 1, "{e:?}");
+    assert!(
+        e.detours >= 1 && e.paths_found >= 1 && e.handbacks >= 1,
+        "{e:?}"
+    );
     assert!(r.arrived_s.is_some(), "ended at {:?}; {e:?}", r.final_p);
     // The push-out is against the sphere sensed before the move: 2 m up to its drift.
     assert!(r.closest_m >= 1.95, "{}", r.closest_m);
