@@ -528,7 +528,9 @@ pub struct Telemetry {
     pub n_obstacles: u32,
     /// Number of valid entries in `y_a` and `target`.
     pub ny: u32,
-    /// Bit flags: 1 = a soft-constraint slack was active, 2 = obstacle set stale, 4 = bad input data rejected.
+    /// Bit flags: 1 = a soft-constraint slack was active, 2 = obstacle set stale, 4 = bad input data rejected;
+    /// with `controller.escape.enabled` also 64 = stalled, 128 = a detour's waypoint is the
+    /// MPC's set-point (`target` stays the user's).
     pub flags: u32,
     /// Optimal total cost V_N.
     pub cost: f64,
