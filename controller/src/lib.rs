@@ -152,6 +152,7 @@ pub mod check;
 pub mod clearance;
 pub mod control;
 pub mod design;
+pub mod escape;
 pub mod invariant;
 pub mod node;
 pub mod penalty;

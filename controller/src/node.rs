@@ -309,7 +309,8 @@ pub fn run(opts: &RunOptions) -> Result<()> {
 
     let csv_path = out.join("controller.csv");
     let clearance = rt.controller().clearance_step().is_some();
-    let mut rec = Recorder::with_clearance(RowFile::create(&csv_path)?, ny, nu, clearance)?;
+    let extra = rt.escape().columns();
+    let mut rec = Recorder::with_columns(RowFile::create(&csv_path)?, ny, nu, clearance, &extra)?;
     std::fs::write(out.join(".ready-controller"), b"ready\n").context("write ready file")?;
     tracing::info!("ready");
 
@@ -406,7 +407,8 @@ fn serve(
                 ports.tel_tx.send(&tel)?;
                 let clear = rt.controller().clearance_step();
                 let t = st.t_sim_ns as f64 * 1e-9;
-                rec.record_with(t, rt.last_staleness(), &input, &tel, clear)?;
+                let extra = rt.escape().values();
+                rec.record_with(t, rt.last_staleness(), &input, &tel, clear, extra)?;
                 progress.update(&st, &tel, rt.counters());
             }
             Answer::Duplicate(mut input) => {
@@ -434,6 +436,13 @@ fn write_summary(out: &Path, rt: &Runtime, timing: &LoopTiming) -> Result<()> {
         );
         if let Some(cc) = rt.controller().clearance_counters() {
             m.insert("clearance".into(), serde_json::to_value(cc)?);
+        }
+        m.insert(
+            "stall".into(),
+            serde_json::to_value(rt.escape().stall_report())?,
+        );
+        if let Some(e) = rt.escape().escape_report() {
+            m.insert("escape".into(), serde_json::to_value(e)?);
         }
     }
     // The error names the file.

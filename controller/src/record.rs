@@ -7,7 +7,9 @@
 //! Header `seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,
 //! cost_offset,cost_avoid`, then `y_a0..`, `target0..` (ny each) and `u0..` (nu); with the
 //! hard clearance on, then `clear_deficit,clear_slack,clear_action` (the published plan's
-//! largest deficit in m, whether the SQP's plan crossed the clearance, what the check did).
+//! largest deficit in m, whether the SQP's plan crossed the clearance, what the check did);
+//! then the named numeric columns of the other features that are switched on
+//! ([`Recorder::with_columns`]). With every feature off the header is the paper's alone.
 
 use common::msg::{Input, InputStatus, Telemetry};
 
@@ -20,20 +22,23 @@ pub struct Recorder<W: std::io::Write> {
     nu: usize,
     rows: u64,
     clearance: bool,
+    extra: usize,
 }
 
 impl<W: std::io::Write> Recorder<W> {
     /// Writes the header and flushes it (an unwritable file fails here, before the run).
     pub fn new(w: W, ny: usize, nu: usize) -> std::io::Result<Self> {
-        Self::with_clearance(w, ny, nu, false)
+        Self::with_columns(w, ny, nu, false, &[])
     }
 
-    /// Like [`Recorder::new`], with the clearance columns when `clearance`.
-    pub fn with_clearance(
+    /// Like [`Recorder::new`], with the clearance columns when `clearance`, then the
+    /// numeric columns named in `extra`, filled by [`Recorder::record_with`].
+    pub fn with_columns(
         mut w: W,
         ny: usize,
         nu: usize,
         clearance: bool,
+        extra: &[String],
     ) -> std::io::Result<Self> {
         write!(
             w,
@@ -51,6 +56,9 @@ impl<W: std::io::Write> Recorder<W> {
         if clearance {
             write!(w, ",clear_deficit,clear_slack,clear_action")?;
         }
+        for name in extra {
+            write!(w, ",{name}")?;
+        }
         writeln!(w)?;
         w.flush()?;
         Ok(Recorder {
@@ -59,6 +67,7 @@ impl<W: std::io::Write> Recorder<W> {
             nu,
             rows: 0,
             clearance,
+            extra: extra.len(),
         })
     }
 
@@ -70,11 +79,13 @@ impl<W: std::io::Write> Recorder<W> {
         input: &Input,
         tel: &Telemetry,
     ) -> std::io::Result<()> {
-        self.record_with(t, stale, input, tel, None)
+        self.record_with(t, stale, input, tel, None, &[])
     }
 
     /// Appends one step with its clearance (written only if the recorder has the
-    /// clearance columns; `None` there writes an unchecked step) and flushes it.
+    /// clearance columns; `None` there writes an unchecked step) and the values of the
+    /// extra columns (a missing or NaN value: an empty cell, "not available"), and
+    /// flushes it.
     pub fn record_with(
         &mut self,
         t: f64,
@@ -82,6 +93,7 @@ impl<W: std::io::Write> Recorder<W> {
         input: &Input,
         tel: &Telemetry,
         clear: Option<ClearanceStep>,
+        extra: &[f64],
     ) -> std::io::Result<()> {
         let status = InputStatus::from_u32(tel.status).map_or("unknown", InputStatus::name);
         write!(
@@ -119,6 +131,12 @@ impl<W: std::io::Write> Recorder<W> {
                 u8::from(c.slack_active),
                 c.action.name()
             )?;
+        }
+        for i in 0..self.extra {
+            match extra.get(i) {
+                Some(v) if !v.is_nan() => write!(self.w, ",{v}")?,
+                _ => write!(self.w, ",")?,
+            }
         }
         writeln!(self.w)?;
         self.rows += 1;
@@ -161,6 +179,33 @@ mod tests {
         let row = lines.next().unwrap();
         assert!(row.starts_with("3,0.750000,optimal,"), "{row}");
         assert_eq!(row.split(',').count(), h.split(',').count());
+    }
+
+    /// The clearance columns come first, then the named columns; a missing or NaN value
+    /// is an empty cell, and every row has the header's width.
+    #[test]
+    fn recorder_writes_clearance_then_extra_columns() {
+        let mut buf = Vec::new();
+        {
+            let names = ["a".to_string(), "b".to_string(), "c".to_string()];
+            let mut r = Recorder::with_columns(&mut buf, 1, 1, true, &names).unwrap();
+            let tel = Telemetry {
+                ny: 1,
+                ..Default::default()
+            };
+            let i = Input::new(0, &[0.1], InputStatus::Optimal);
+            r.record_with(0.0, 0, &i, &tel, None, &[1.5, f64::NAN])
+                .unwrap();
+        }
+        let text = String::from_utf8(buf).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(
+            lines[0].ends_with(",u0,clear_deficit,clear_slack,clear_action,a,b,c"),
+            "{}",
+            lines[0]
+        );
+        assert!(lines[1].ends_with(",1.5,,"), "{}", lines[1]);
+        assert_eq!(lines[1].split(',').count(), lines[0].split(',').count());
     }
 
     /// A full disk (the record a symlink to /dev/full): the error names the file.
