@@ -152,6 +152,7 @@ pub mod check;
 pub mod control;
 pub mod design;
 pub mod invariant;
+pub mod monitor;
 pub mod node;
 pub mod penalty;
 pub mod problem;

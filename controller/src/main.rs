@@ -4,6 +4,7 @@
 //! controller --scenario FILE [--prefix P] [--out DIR]             run the controller
 //! controller --scenario FILE --check [--json]                      validate, print the settings
 //! controller setpoint --prefix P --y 1.0 -0.25                     publish a new target
+//! controller monitor --prefix P [--scenario FILE]                live dashboard of a run
 //! controller cleanup                                               remove dead nodes' resources
 //! ```
 
@@ -35,6 +36,24 @@ enum Cmd {
         /// Target output values (ny numbers).
         #[arg(long, num_args = 1.., allow_negative_numbers = true, required = true)]
         y: Vec<f64>,
+    },
+    /// Live terminal dashboard of a running controller (a subscriber only; q quits).
+    Monitor {
+        /// Service prefix of the run.
+        #[arg(long)]
+        prefix: String,
+        /// The run's scenario: adds the true output error |y - y_t| (state and input topics).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Steps in the solve-time percentile window.
+        #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+        window: u64,
+        /// Poll period of the subscribers, ms.
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=1000))]
+        poll_ms: u64,
+        /// Quit after this many seconds.
+        #[arg(long)]
+        duration_s: Option<f64>,
     },
     /// Remove the iceoryx2 resources of dead nodes (after a crash).
     Cleanup,
@@ -115,6 +134,27 @@ fn run(a: &RunArgs) -> Result<()> {
     })
 }
 
+fn monitor(
+    prefix: &str,
+    scenario: &Option<PathBuf>,
+    window: u64,
+    poll_ms: u64,
+    duration_s: Option<f64>,
+) -> Result<()> {
+    if let Some(d) = duration_s
+        && !(d.is_finite() && d > 0.0)
+    {
+        anyhow::bail!("--duration-s = {d}: must be a finite number > 0");
+    }
+    controller::monitor::run(&controller::monitor::MonitorOptions {
+        prefix: prefix.to_string(),
+        scenario: scenario.clone(),
+        window: window as usize,
+        poll_ms,
+        duration_s,
+    })
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // One-shot tools stay quiet about iceoryx2's missing-config notice; the service warns.
@@ -125,6 +165,13 @@ fn main() -> ExitCode {
     });
     let res = match &cli.cmd {
         Some(Cmd::Setpoint { prefix, y }) => controller::node::send_setpoint(prefix, y),
+        Some(Cmd::Monitor {
+            prefix,
+            scenario,
+            window,
+            poll_ms,
+            duration_s,
+        }) => monitor(prefix, scenario, *window, *poll_ms, *duration_s),
         Some(Cmd::Cleanup) => controller::node::cleanup(),
         None if cli.run.check => match &cli.run.scenario {
             Some(p) => check(p, cli.run.json),

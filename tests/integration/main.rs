@@ -11,3 +11,4 @@ mod records;
 mod supervisor;
 mod support;
 mod system;
+mod tools;

@@ -68,6 +68,7 @@ pub fn ensure_binaries() {
         "lidar-sim",
         "tmpc-report",
         "tmpc-supervise",
+        "tmpc-campaign",
     ]
     .into_iter()
     .filter(|b| {
