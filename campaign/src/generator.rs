@@ -1,6 +1,8 @@
 //! The seeded mission generator: a random box map with a guaranteed free corridor,
 //! a start on the floor, a target in the air, optional wind and noise.
 //!
+//! Every drawn length is rounded to the millimetre before it is used.
+//!
 //! Mission `i` of a campaign is a pure function of (`GenConfig`, `i`): its random
 //! stream is ChaCha8 seeded with the campaign seed on stream `i`, so a case can be
 //! regenerated alone, in any order, on any machine.
@@ -51,7 +53,7 @@ impl Default for GenConfig {
             seed: 1,
             n: 50,
             size: [20.0, 12.0, 8.0],
-            boxes: 8,
+            boxes: 20,
             box_side: [1.0, 3.0],
             corridor_half_width: 2.0,
             cruise_z: [3.0, 5.0],
@@ -145,8 +147,16 @@ pub struct Mission {
     pub duration_s: f64,
 }
 
+/// A uniform draw from [a, b), rounded to the millimetre: the scenario and map files
+/// then carry the exact values (short decimals survive every text round trip).
 fn uniform(rng: &mut ChaCha8Rng, [a, b]: [f64; 2]) -> f64 {
-    if b > a { rng.gen_range(a..b) } else { a }
+    let x = if b > a { rng.gen_range(a..b) } else { a };
+    mm(x).clamp(a, b)
+}
+
+/// `x` rounded to the millimetre.
+fn mm(x: f64) -> f64 {
+    (x * 1000.0).round() / 1000.0
 }
 
 /// Points along the polyline, at most `step` apart, both ends included.
@@ -189,7 +199,7 @@ pub fn generate(cfg: &GenConfig, index: usize) -> Mission {
     let n_way = rng.gen_range(1..=2usize);
     for k in 0..n_way {
         let f = (k + 1) as f64 / (n_way + 1) as f64;
-        let x = start[0] + f * (target[0] - start[0]);
+        let x = mm(start[0] + f * (target[0] - start[0]));
         corridor.push([x, uniform(&mut rng, [m, ly - m]), cruise]);
     }
     corridor.push(target);
@@ -214,7 +224,7 @@ pub fn generate(cfg: &GenConfig, index: usize) -> Mission {
             name: format!("box{k}"),
             shape: Shape::Aabb {
                 min: [x0, y0, 0.0],
-                max: [x0 + sx, y0 + sy, h],
+                max: [mm(x0 + sx), mm(y0 + sy), h],
             },
         };
         if samples.iter().all(|p| ob.shape.signed_distance(*p) >= need) {
@@ -226,7 +236,7 @@ pub fn generate(cfg: &GenConfig, index: usize) -> Mission {
             uniform(&mut rng, [0.0, cfg.wind_max]),
             uniform(&mut rng, [0.0, std::f64::consts::TAU]),
         );
-        [f * a.cos(), f * a.sin(), 0.0]
+        [mm(f * a.cos()), mm(f * a.sin()), 0.0]
     } else {
         [0.0; 3]
     };

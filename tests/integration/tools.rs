@@ -2,7 +2,7 @@
 //! two missions run case by case through `xargs -P`, the form a scheduler uses.
 
 use std::path::Path;
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::support::*;
@@ -138,6 +138,7 @@ fn campaign_sh(args: &[&str], dir: &Path) -> std::process::ExitStatus {
         .arg(dir)
         .arg("--no-build")
         .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
+        .stderr(Stdio::null())
         .status()
         .expect("run scripts/campaign.sh")
 }
@@ -163,6 +164,7 @@ fn campaign_runs_case_by_index_through_xargs_and_merges() {
         ])
         .arg(&dir)
         .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
+        .stderr(Stdio::null())
         .status()
         .expect("generate");
     assert!(st.success());
@@ -175,6 +177,7 @@ fn campaign_runs_case_by_index_through_xargs_and_merges() {
     let st = Command::new("bash")
         .args(["-c", &xargs])
         .env("CARGO_TARGET_DIR", bin_dir().parent().expect("target dir"))
+        .stderr(Stdio::null())
         .status()
         .expect("xargs");
     assert!(st.success(), "{xargs}");
