@@ -72,7 +72,7 @@ enum Cmd {
         /// Workers of the local pool.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
-        /// First part of each case's iceoryx2 prefix [default: `camp<seed>`].
+        /// First part of each case's iceoryx2 prefix (default: "camp" followed by the seed).
         #[arg(long)]
         prefix_base: Option<String>,
     },
