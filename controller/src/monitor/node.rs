@@ -49,9 +49,8 @@ impl OutputFeed {
     fn open(node: &Node<ipc::Service>, prefix: &str, path: &PathBuf) -> Result<Self> {
         let sc = Scenario::load(path)?;
         let model = models::build_model(&sc.plant, false)?;
-        let (u, _) = model.input_limits();
         Ok(OutputFeed {
-            u: vec![0.0; u.len()],
+            u: vec![0.0; model.nu()],
             y: vec![0.0; model.ny()],
             model,
             state_rx: Receiver::<StateTopic>::open(node, prefix)?,
@@ -59,20 +58,25 @@ impl OutputFeed {
         })
     }
 
-    /// The output of the newest state, with the newest valid input (zero before any).
+    /// The output of the newest state, with the newest valid input (zero before any);
+    /// a state or input failing its check is counted and not used.
     fn poll(&mut self, s: &mut MonitorState) -> Result<()> {
         self.input_rx.drain_events();
         self.state_rx.drain_events();
-        if let Some(inp) = self.input_rx.latest()?
-            && inp.check(self.u.len()).is_ok()
-        {
-            self.u.copy_from_slice(inp.values());
+        if let Some(inp) = self.input_rx.latest()? {
+            if inp.check(self.u.len()).is_ok() {
+                self.u.copy_from_slice(inp.values());
+            } else {
+                s.rejected.inputs += 1;
+            }
         }
-        if let Some(st) = self.state_rx.latest()?
-            && st.check(self.model.nx()).is_ok()
-        {
-            self.model.output(st.values(), &self.u, &mut self.y);
-            s.push_output(&self.y);
+        if let Some(st) = self.state_rx.latest()? {
+            if st.check(self.model.nx()).is_ok() {
+                self.model.output(st.values(), &self.u, &mut self.y);
+                s.push_output(&self.y);
+            } else {
+                s.rejected.states += 1;
+            }
         }
         Ok(())
     }

@@ -28,11 +28,15 @@ pub struct Rejected {
     pub status: u64,
     /// Non-finite cost, y_a or target.
     pub non_finite: u64,
+    /// Plant states that failed [`common::msg::State::check`] (output error feed).
+    pub states: u64,
+    /// Inputs that failed [`common::msg::Input::check`] (output error feed).
+    pub inputs: u64,
 }
 
 impl Rejected {
-    /// All rejections.
-    pub fn total(&self) -> u64 {
+    /// Rejected telemetry messages.
+    pub fn telemetry(&self) -> u64 {
         self.dimension + self.status + self.non_finite
     }
 }
@@ -248,7 +252,8 @@ mod tests {
             Rejected {
                 dimension: 1,
                 status: 1,
-                non_finite: 1
+                non_finite: 1,
+                ..Rejected::default()
             }
         );
         assert_eq!(s.offset_error(), Some(4.0));

@@ -111,11 +111,13 @@ fn fallback_lines(s: &MonitorState) -> Vec<Line<'static>> {
             s.stale_steps, s.slack_steps, s.restarts
         )),
         Line::from(format!(
-            "rejected telemetry {}  (dimension {}, status {}, non-finite {})",
-            r.total(),
+            "rejected telemetry {}  (dimension {}, status {}, non-finite {})  states {}  inputs {}",
+            r.telemetry(),
             r.dimension,
             r.status,
-            r.non_finite
+            r.non_finite,
+            r.states,
+            r.inputs
         )),
     ]
 }
@@ -213,6 +215,7 @@ mod tests {
             s.push(&t);
         }
         s.push_output(&[1.0, 2.0, 4.0, 0.0]);
+        s.rejected.states = 2;
         let header = Header {
             prefix: "mon/test".into(),
             controller_alive: true,
@@ -237,6 +240,7 @@ mod tests {
             "y_a         [1.000, 2.000, 3.000, 0.000]",
             "obstacles   3 in view (max 3)",
             "fallbacks 3  (deadline_fallback 2, safe_stop 1)",
+            "rejected telemetry 0  (dimension 0, status 0, non-finite 0)  states 2  inputs 0",
         ] {
             assert!(text.contains(want), "missing `{want}` in\n{text}");
         }
