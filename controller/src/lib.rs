@@ -154,6 +154,7 @@ pub mod control;
 pub mod design;
 pub mod escape;
 pub mod invariant;
+pub mod monitor;
 pub mod node;
 pub mod penalty;
 pub mod problem;

@@ -13,3 +13,4 @@ mod run_mcap;
 mod supervisor;
 mod support;
 mod system;
+mod tools;
