@@ -151,6 +151,7 @@
 pub mod check;
 pub mod control;
 pub mod design;
+pub mod estimator;
 pub mod invariant;
 pub mod node;
 pub mod penalty;

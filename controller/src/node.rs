@@ -308,7 +308,8 @@ pub fn run(opts: &RunOptions) -> Result<()> {
     let _guards = ports.attach(&ws)?;
 
     let csv_path = out.join("controller.csv");
-    let mut rec = Recorder::new(RowFile::create(&csv_path)?, ny, nu)?;
+    let est_dims = rt.controller().estimate_dims();
+    let mut rec = Recorder::with_estimate(RowFile::create(&csv_path)?, ny, nu, est_dims)?;
     std::fs::write(out.join(".ready-controller"), b"ready\n").context("write ready file")?;
     tracing::info!("ready");
 
@@ -403,6 +404,7 @@ fn serve(
                 timing.note(st.stamp_ns, t_wake, input.stamp_ns, tel.solve_ns);
                 tel.stamp_ns = monotonic_ns();
                 ports.tel_tx.send(&tel)?;
+                rec.set_estimate(rt.controller().estimate());
                 rec.record(st.t_sim_ns as f64 * 1e-9, rt.last_staleness(), &input, &tel)?;
                 progress.update(&st, &tel, rt.counters());
             }

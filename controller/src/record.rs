@@ -5,7 +5,9 @@
 //! named, which ends the controller with a non-zero exit.
 //!
 //! Header `seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,
-//! cost_offset,cost_avoid`, then `y_a0..`, `target0..` (ny each) and `u0..` (nu).
+//! cost_offset,cost_avoid`, then `y_a0..`, `target0..` (ny each) and `u0..` (nu); with the
+//! estimator on, then `xhat0..` (nx, absolute) and `dhat0..` (n_d), empty before the
+//! filter's first measurement.
 
 use common::msg::{Input, InputStatus, Telemetry};
 
@@ -15,11 +17,26 @@ pub struct Recorder<W: std::io::Write> {
     ny: usize,
     nu: usize,
     rows: u64,
+    /// (nx, n_d) of the estimate columns, when the estimator is on.
+    est_dims: Option<(usize, usize)>,
+    /// [x̂; d̂] of the next row (empty: not yet estimated).
+    est: Vec<f64>,
 }
 
 impl<W: std::io::Write> Recorder<W> {
     /// Writes the header and flushes it (an unwritable file fails here, before the run).
-    pub fn new(mut w: W, ny: usize, nu: usize) -> std::io::Result<Self> {
+    pub fn new(w: W, ny: usize, nu: usize) -> std::io::Result<Self> {
+        Self::with_estimate(w, ny, nu, None)
+    }
+
+    /// Like [`Recorder::new`], with the estimate columns `xhat0..` (nx) and `dhat0..`
+    /// (n_d) when `est_dims` = Some((nx, n_d)).
+    pub fn with_estimate(
+        mut w: W,
+        ny: usize,
+        nu: usize,
+        est_dims: Option<(usize, usize)>,
+    ) -> std::io::Result<Self> {
         write!(
             w,
             "seq,t,status,sqp_iters,qp_iters,solve_us,n_obstacles,flags,stale,cost,cost_stage,cost_offset,cost_avoid"
@@ -33,9 +50,35 @@ impl<W: std::io::Write> Recorder<W> {
         for i in 0..nu {
             write!(w, ",u{i}")?;
         }
+        if let Some((nx, nd)) = est_dims {
+            for i in 0..nx {
+                write!(w, ",xhat{i}")?;
+            }
+            for i in 0..nd {
+                write!(w, ",dhat{i}")?;
+            }
+        }
         writeln!(w)?;
         w.flush()?;
-        Ok(Recorder { w, ny, nu, rows: 0 })
+        let cap = est_dims.map_or(0, |(nx, nd)| nx + nd);
+        Ok(Recorder {
+            w,
+            ny,
+            nu,
+            rows: 0,
+            est_dims,
+            est: Vec::with_capacity(cap),
+        })
+    }
+
+    /// Sets the estimate [x̂; d̂] written with the next row (ignored without estimate columns).
+    pub fn set_estimate(&mut self, est: Option<&[f64]>) {
+        self.est.clear();
+        if let (Some((nx, nd)), Some(e)) = (self.est_dims, est)
+            && e.len() == nx + nd
+        {
+            self.est.extend_from_slice(e);
+        }
     }
 
     /// Appends one step and flushes it.
@@ -72,6 +115,17 @@ impl<W: std::io::Write> Recorder<W> {
         }
         for i in 0..self.nu {
             write!(self.w, ",{:.9}", input.u[i])?;
+        }
+        if let Some((nx, nd)) = self.est_dims {
+            if self.est.is_empty() {
+                for _ in 0..nx + nd {
+                    write!(self.w, ",")?;
+                }
+            } else {
+                for v in &self.est {
+                    write!(self.w, ",{v:.9e}")?;
+                }
+            }
         }
         writeln!(self.w)?;
         self.rows += 1;

@@ -18,7 +18,9 @@
 //!   substep; discrete plants add it to x⁺). σ_p in state units / s;
 //! * measurement noise: [`Simulator::measure`] adds v ~ N(0, diag σ_m²) to the true
 //!   state; the recorded trajectory is always the true one;
-//! * wind: a constant disturbance set on the model ([`Model::set_disturbance`]).
+//! * wind: a constant disturbance set on the model ([`Model::set_disturbance`]); with
+//!   `plant.noise.wind_step` it is replaced once, at the first sample at or after the
+//!   step's time (so within a sample the disturbance is constant).
 //!
 //! Process and measurement noise use independent ChaCha8 streams derived from the
 //! seed, so turning one on does not change the other's draws.
@@ -187,6 +189,8 @@ pub struct Simulator {
     k4: Vec<f64>,
     tmp: Vec<f64>,
     w: Vec<f64>,
+    /// The pending wind step: (sample index from which it applies, the new wind).
+    wind_step: Option<(u64, Vec<f64>)>,
 }
 
 impl Simulator {
@@ -261,15 +265,39 @@ impl Simulator {
             k4: vec![0.0; nx],
             tmp: vec![0.0; nx],
             w: vec![0.0; nx],
+            wind_step: None,
         })
+    }
+
+    /// Schedules a change of the disturbance to `wind` from simulation time `t_s` on
+    /// (the first sample k with k·Ts ≥ t_s); checked against the model now.
+    pub fn set_wind_step(&mut self, t_s: f64, wind: &[f64]) -> Result<(), SimError> {
+        if !(t_s.is_finite() && t_s >= 0.0) {
+            return Err(SimError::Settings(format!(
+                "wind_step.t_s = {t_s} must be finite and ≥ 0"
+            )));
+        }
+        let dim = self.model.disturbance_dim();
+        if wind.len() != dim || !wind.iter().all(|v| v.is_finite()) {
+            return Err(SimError::Settings(format!(
+                "wind_step.wind must have {dim} finite entries, got {wind:?}"
+            )));
+        }
+        let k = (t_s / self.ts - 1e-9).ceil().max(0.0) as u64;
+        self.wind_step = Some((k, wind.to_vec()));
+        Ok(())
     }
 
     /// Builds the truth model (`build_model(.., false)`) and simulator of a validated scenario.
     pub fn from_scenario(sc: &Scenario) -> Result<Self, SimError> {
-        Self::new(
+        let mut sim = Self::new(
             build_model(&sc.plant, false)?,
             &SimSettings::from_scenario(sc),
-        )
+        )?;
+        if let Some(ws) = &sc.plant.noise.wind_step {
+            sim.set_wind_step(ws.t_s, &ws.wind)?;
+        }
+        Ok(sim)
     }
 
     /// The model.
@@ -398,6 +426,12 @@ impl Simulator {
     /// the interior substep points j = 1..substeps−1 (t = k·Ts + j·h).
     pub fn advance(&mut self, mut on_sub: impl FnMut(u32, f64, &[f64])) -> Result<(), SimError> {
         let n = self.x.len();
+        if let Some((k, _)) = &self.wind_step
+            && self.k >= *k
+            && let Some((_, wind)) = self.wind_step.take()
+        {
+            self.model.set_disturbance(&wind)?;
+        }
         if self.discrete {
             self.draw_process_noise();
             self.model.f(&self.x, &self.u, &mut self.k1);

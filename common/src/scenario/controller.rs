@@ -1,12 +1,13 @@
 //! `[controller]`: sample time, horizon, weights, bounds, target and schedule,
 //! with its subsections `[controller.invariant_set]`, `[controller.avoidance]`
-//! ([`AvoidanceConfig`]) and `[controller.solver]` ([`SolverConfig`]).
+//! ([`AvoidanceConfig`]), `[controller.solver]` ([`SolverConfig`]) and
+//! `[controller.estimator]` ([`EstimatorConfig`]).
 
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use super::{AvoidanceConfig, SolverConfig};
+use super::{AvoidanceConfig, EstimatorConfig, SolverConfig};
 
 /// Discretisation of a continuous prediction model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
@@ -155,6 +156,9 @@ pub struct ControllerConfig {
     /// Settings of the terminal invariant set (used when `terminal = "invariant_set"`).
     #[serde(default)]
     pub invariant_set: InvariantSetConfig,
+    /// The disturbance estimator of offset-free tracking (off by default).
+    #[serde(default)]
+    pub estimator: EstimatorConfig,
 }
 
 /// `[controller.invariant_set]`: offline computation of Ω_tᵃ and its cache.

@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 
 mod avoidance;
 mod controller;
+mod estimator;
 pub mod limits;
 mod plant;
 mod run;
@@ -38,9 +39,10 @@ pub use controller::{
     ControllerConfig, Discretization, GeneralRows, InvariantSetConfig, LinPoint, SetpointChange,
     Terminal, Weight,
 };
+pub use estimator::{EstimatorConfig, EstimatorKind, MAX_DISTURBANCES, detectability_rank};
 pub use plant::{
     BallPlateParams, FailsafeKind, LinearParams, ModelKind, NoiseConfig, PlantConfig,
-    QuadrotorParams, TimeDomain,
+    QuadrotorParams, TimeDomain, WindStep,
 };
 pub use run::{RestartPolicy, RunConfig, RunMode};
 pub use sensor::{BeamPattern, SensorConfig, SensorMode, SensorNoise};

@@ -130,6 +130,19 @@ pub struct NoiseConfig {
     pub measurement_std: Vec<f64>,
     /// Constant disturbance force in the world frame (quadrotor: N; ball: m/s² on p̈). Empty = none.
     pub wind: Vec<f64>,
+    /// A step of the disturbance: from simulation time `t_s` on, `wind` replaces
+    /// `plant.noise.wind`. Absent = none.
+    pub wind_step: Option<WindStep>,
+}
+
+/// `plant.noise.wind_step`: the disturbance changes once, at a given time.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WindStep {
+    /// Simulation time of the step, s (≥ 0).
+    pub t_s: f64,
+    /// The disturbance from then on (same units and length as `plant.noise.wind`).
+    pub wind: Vec<f64>,
 }
 
 /// `plant.failsafe`: what the plant applies once the controller is presumed gone

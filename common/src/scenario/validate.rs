@@ -14,7 +14,7 @@ use super::{
 use crate::map::Map;
 use crate::msg::{MAX_INPUT, MAX_OBSTACLES, MAX_OUTPUT, MAX_STATE};
 
-fn invalid(
+pub(super) fn invalid(
     field: impl Into<String>,
     value: impl Serialize,
     reason: impl Into<String>,
@@ -26,7 +26,7 @@ fn invalid(
     }
 }
 
-type Res = Result<(), ScenarioError>;
+pub(super) type Res = Result<(), ScenarioError>;
 
 impl Weight {
     fn check(&self, field: &str, n: usize, definite: bool) -> Res {
@@ -313,6 +313,22 @@ impl Scenario {
             check_len("plant.noise.wind", &p.noise.wind, n)?;
             check_finite_vec("plant.noise.wind", &p.noise.wind)?;
         }
+        if let Some(ws) = &p.noise.wind_step {
+            if !(ws.t_s.is_finite() && ws.t_s >= 0.0) {
+                return Err(invalid(
+                    "plant.noise.wind_step.t_s",
+                    format!("{}", ws.t_s),
+                    "must be finite and ≥ 0",
+                ));
+            }
+            let n = match p.model {
+                ModelKind::Quadrotor => 3,
+                ModelKind::BallPlate => 2,
+                ModelKind::Linear => nx,
+            };
+            check_len("plant.noise.wind_step.wind", &ws.wind, n)?;
+            check_finite_vec("plant.noise.wind_step.wind", &ws.wind)?;
+        }
         if let Some(u) = &p.safe_input {
             check_len("plant.safe_input", u, nu)?;
             check_finite_vec("plant.safe_input", u)?;
@@ -370,6 +386,7 @@ impl Scenario {
         validate_timing(c, self.run.mode)?;
         validate_avoidance(c, ny, self.sensor.is_some())?;
         validate_solver(&c.solver)?;
+        c.estimator.validate(&self.plant, c.terminal, nx)?;
         validate_rank_condition(&self.plant)
     }
 

@@ -13,6 +13,7 @@ use crate::problem::{CostParts, Plan, Problem};
 use crate::qp::{ClarabelOptions, ClarabelQp, QpSolver, QpStatus};
 use crate::qp::{StructuredOptions, StructuredQp};
 
+mod offset;
 mod report;
 mod sqp;
 
@@ -120,13 +121,23 @@ pub struct Controller {
     inject: Option<Plan>,
     qp_est: Duration,
     out: StepOutcome,
+    /// The disturbance estimator, when `[controller.estimator]` is on.
+    offset: Option<offset::Offset>,
 }
 
 impl Controller {
     /// Designs the controller for a validated scenario and sets up the QP backend.
     pub fn from_scenario(s: &Scenario) -> Result<Controller, DesignError> {
         let design = Design::from_scenario(s)?;
-        let pb = Problem::new(design, s);
+        let mut pb = Problem::new(design, s);
+        let offset = if s.controller.estimator.is_on() {
+            let f = crate::estimator::FilterDesign::new(s, &pb.design)?;
+            pb.enable_disturbance()
+                .map_err(|e| DesignError::Invalid(e.to_string()))?;
+            Some(offset::Offset::new(&f, &pb.design))
+        } else {
+            None
+        };
         let sc = &s.controller.solver;
         let solver: Box<dyn QpSolver> = match sc.qp_backend {
             QpBackend::Clarabel => Box::new(
@@ -146,7 +157,9 @@ impl Controller {
                     .map_err(|e| DesignError::Qp(e.to_string()))?,
             ),
         };
-        Ok(Self::with_solver(pb, solver, sc.max_sqp_iters, sc.sqp_tol))
+        let mut ctl = Self::with_solver(pb, solver, sc.max_sqp_iters, sc.sqp_tol);
+        ctl.offset = offset;
+        Ok(ctl)
     }
 
     /// Builds a controller around an existing formulation and QP backend.
@@ -203,6 +216,7 @@ impl Controller {
             order: Vec::with_capacity(common::msg::MAX_OBSTACLES.max(64)),
             qp_est: Duration::ZERO,
             out,
+            offset: None,
             pb,
             solver,
             max_sqp: max_sqp.max(1),
@@ -429,8 +443,22 @@ impl Controller {
     ///
     /// `x` is the measured state (absolute), `sensed` the obstacles seen now
     /// (at most `max_sensed`, the nearest, are used), `target` the output
-    /// set point y_t.
+    /// set point y_t. With the estimator on, the step runs on its estimate.
     pub fn step(
+        &mut self,
+        x: &[f64],
+        sensed: &[Obstacle],
+        target: &[f64],
+        budget: Duration,
+    ) -> &StepOutcome {
+        if self.offset.is_some() {
+            return self.step_estimated(x, sensed, target, budget);
+        }
+        self.step_measured(x, sensed, target, budget)
+    }
+
+    /// The step on `x` as the state.
+    fn step_measured(
         &mut self,
         x: &[f64],
         sensed: &[Obstacle],

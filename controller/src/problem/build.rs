@@ -162,6 +162,7 @@ impl Problem {
             q_diag,
             r_diag,
             out_terms,
+            shift: None,
         };
         let t = c.target.clone();
         pb.set_target(&t);

@@ -16,9 +16,12 @@ use crate::design::Design;
 use crate::penalty::{KeepIn, KeepOut};
 use crate::qp::QpData;
 
+pub use disturbance::{DisturbanceShift, ShiftError};
+
 mod build;
 mod constraint_rows;
 mod cost_rows;
+mod disturbance;
 mod evaluate;
 mod linearize;
 #[cfg(test)]
@@ -252,6 +255,8 @@ pub struct Problem {
     r_diag: Option<Vec<f64>>,
     /// The nonzeros of each avoidance output's rows of C, D and M_y.
     out_terms: Vec<OutTerms>,
+    /// The disturbance shift, when the estimator is on ([`Problem::set_disturbance`]).
+    shift: Option<DisturbanceShift>,
 }
 
 impl Problem {

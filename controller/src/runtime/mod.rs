@@ -310,12 +310,13 @@ impl Runtime {
     }
 
     /// Forgets everything that belongs to the plant's previous run: the answered
-    /// sequence, the obstacle set and its sequence, the warm start, the staleness and
-    /// the safe-stop steady state.
+    /// sequence, the obstacle set and its sequence, the warm start, the disturbance
+    /// estimate, the staleness and the safe-stop steady state.
     fn reset_run(&mut self) {
         self.last = None;
         self.accepted = None;
         self.ctrl.reset();
+        self.ctrl.reset_estimate();
         self.obstacles.clear();
         self.obstacles_seq = None;
         if self.early_set.take().is_some() {
@@ -396,6 +397,7 @@ impl Runtime {
             tel.status = InputStatus::SafeStop as u32;
             tel.flags = flags;
             self.safe_input(st.values());
+            self.ctrl.note_input(&self.safe_cmd);
             Input::new(st.seq, &self.safe_cmd, InputStatus::SafeStop)
         } else {
             let out = self

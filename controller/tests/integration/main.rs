@@ -4,6 +4,7 @@
 
 mod ball_plate;
 mod design;
+mod estimator;
 mod invariant;
 mod qp;
 mod solver_trouble;
