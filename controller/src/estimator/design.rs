@@ -138,7 +138,7 @@ impl FilterDesign {
             .map_err(|err| DesignError::Invalid(format!("controller.estimator: {err}")))?;
         let shift = -(pinv * &bd);
         let resid = (&m * &shift + &bd).norm() / bd.norm().max(1e-300);
-        if !(resid < 1e-8) {
+        if resid.is_nan() || resid >= 1e-8 {
             return Err(DesignError::Invalid(format!(
                 "controller.estimator.bd: some disturbances admit no steady state ((A−I) x + B u = −B_d d unsolvable, relative residual {resid:.2e})"
             )));
