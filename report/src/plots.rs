@@ -4,7 +4,10 @@
 //!   (top and side views), with the artificial output y_a dashed;
 //! * `errors.png` — |y_i − y_t,i| against time;
 //! * `inputs.png` — the inputs against time, with their bounds dashed;
-//! * `obstacles.png` — the number of perceived obstacles against time.
+//! * `obstacles.png` — the number of perceived obstacles against time;
+//! * `disturbance.png` — with the estimator on, d̂ against time and, when the plant is
+//!   plant-sim with a built-in model's default disturbance channels, the true
+//!   disturbance of `plant.noise` (`wind`, `wind_step`) dashed beside it.
 
 use std::path::Path;
 
@@ -159,6 +162,10 @@ pub fn write_plots(
     if s.sensor.is_some() {
         obstacles_png(&out.join("obstacles.png"), ctrl)?;
         written.push("obstacles.png".to_string());
+    }
+    if ctrl.iter().any(|c| !c.d_hat.is_empty()) {
+        disturbance_png(&out.join("disturbance.png"), s, ctrl)?;
+        written.push("disturbance.png".to_string());
     }
     Ok(written)
 }
@@ -418,6 +425,58 @@ fn obstacles_png(path: &Path, ctrl: &[CtrlRow]) -> Result<()> {
         "count",
         &[("obstacles".into(), pts, false, COLORS[2])],
     )?;
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+/// The disturbance plant-sim applies at time t, in the units of the estimator's default
+/// channels (quadrotor: forces in N, then the yaw torque, never simulated, 0; ball: m/s²),
+/// or `None` when it is not known (another plant process, a user `bd`, a linear plant).
+fn true_disturbance(s: &Scenario, t: f64) -> Option<Vec<f64>> {
+    use common::scenario::ModelKind;
+    if s.plant.command.is_some() || s.controller.estimator.bd.is_some() {
+        return None;
+    }
+    let nd = match s.plant.model {
+        ModelKind::Quadrotor => 4,
+        ModelKind::BallPlate => 2,
+        ModelKind::Linear => return None,
+    };
+    let n = &s.plant.noise;
+    let w = match &n.wind_step {
+        // plant-sim applies the step from the first sample at or after t_s
+        Some(ws) if t >= ws.t_s - 1e-9 * s.controller.ts => &ws.wind,
+        _ => &n.wind,
+    };
+    let mut d = vec![0.0; nd];
+    for (o, v) in d.iter_mut().zip(w) {
+        *o = *v;
+    }
+    Some(d)
+}
+
+/// `disturbance.png`: d̂ against time, the true disturbance dashed (when known).
+fn disturbance_png(path: &Path, s: &Scenario, ctrl: &[CtrlRow]) -> Result<()> {
+    let root = BitMapBackend::new(path, (1000, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(e)?;
+    let nd = ctrl.iter().map(|c| c.d_hat.len()).max().unwrap_or(0);
+    let mut series: Vec<Series> = Vec::new();
+    for i in 0..nd {
+        let color = COLORS[i % COLORS.len()];
+        let pts = ctrl
+            .iter()
+            .filter_map(|c| c.d_hat.get(i).filter(|v| v.is_finite()).map(|v| (c.t, *v)))
+            .collect();
+        series.push((format!("d̂{i}"), pts, false, color));
+        let truth: Vec<(f64, f64)> = ctrl
+            .iter()
+            .filter_map(|c| true_disturbance(s, c.t).and_then(|d| d.get(i).map(|v| (c.t, *v))))
+            .collect();
+        if !truth.is_empty() {
+            series.push((format!("d{i} (plant-sim)"), truth, true, color));
+        }
+    }
+    time_panel(&root, "estimated disturbance", "d", &series)?;
     root.present().map_err(e)?;
     Ok(())
 }

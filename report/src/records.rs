@@ -45,6 +45,9 @@ pub struct CtrlRow {
     pub y_a: Vec<f64>,
     /// Target in force.
     pub target: Vec<f64>,
+    /// Estimated disturbance d̂ (`dhat0..`; empty without the estimator, NaN before
+    /// its first measurement).
+    pub d_hat: Vec<f64>,
 }
 
 fn col_index(headers: &csv::StringRecord, name: &str) -> Option<usize> {
@@ -124,6 +127,7 @@ pub fn read_controller(path: &Path) -> Result<Vec<CtrlRow>> {
     let get = |n: &str| col_index(&h, n);
     let ia = prefixed(&h, "y_a");
     let itg = prefixed(&h, "target");
+    let idh = prefixed(&h, "dhat");
     let mut rows = Vec::new();
     for rec in rd.records() {
         let Ok(rec) = rec else { break };
@@ -138,6 +142,7 @@ pub fn read_controller(path: &Path) -> Result<Vec<CtrlRow>> {
             n_obstacles: get("n_obstacles").map_or(0, |i| num(&rec, i) as u32),
             y_a: ia.iter().map(|&i| num(&rec, i)).collect(),
             target: itg.iter().map(|&i| num(&rec, i)).collect(),
+            d_hat: idh.iter().map(|&i| num(&rec, i)).collect(),
         });
     }
     Ok(rows)

@@ -35,8 +35,10 @@ pub struct EstimatorConfig {
     pub kind: EstimatorKind,
     /// Std-dev of the process noise on x per sample, state units (one value or nx). Default 1e-3.
     pub process_std: Vec<f64>,
-    /// Std-dev of the random walk of d per sample, units of d (one value or n_d). Default 1e-2.
-    pub disturbance_std: Vec<f64>,
+    /// Std-dev of the random walk of d per sample, units of d (one value or n_d). Default
+    /// 1e-2, except for the quadrotor's yaw torque, 1e-4 N·m (its rotor drag couple is
+    /// weak: 1e-2 N·m takes 0.5 N of differential thrust).
+    pub disturbance_std: Option<Vec<f64>>,
     /// Std-dev of the noise on the measured state, state units (one value or nx). Default 1e-3.
     pub measurement_std: Vec<f64>,
     /// B_d (nx × n_d, rows): how d enters ẋ (continuous models) or x⁺ (discrete ones).
@@ -52,7 +54,7 @@ impl Default for EstimatorConfig {
         EstimatorConfig {
             kind: EstimatorKind::None,
             process_std: vec![1e-3],
-            disturbance_std: vec![1e-2],
+            disturbance_std: None,
             measurement_std: vec![1e-3],
             bd: None,
             cd: None,
@@ -73,6 +75,15 @@ impl EstimatorConfig {
             (None, ModelKind::Quadrotor) => 4,
             (None, ModelKind::BallPlate) => 2,
             (None, ModelKind::Linear) => 0,
+        }
+    }
+
+    /// The disturbance std-devs in force (n_d entries, or one for all).
+    pub fn disturbance_std_for(&self, model: ModelKind) -> Vec<f64> {
+        match (&self.disturbance_std, model) {
+            (Some(v), _) => v.clone(),
+            (None, ModelKind::Quadrotor) if self.bd.is_none() => vec![1e-2, 1e-2, 1e-2, 1e-4],
+            (None, _) => vec![1e-2],
         }
     }
 
@@ -127,7 +138,7 @@ impl EstimatorConfig {
             ),
             (
                 "controller.estimator.disturbance_std",
-                &self.disturbance_std,
+                &self.disturbance_std_for(plant.model),
                 nd,
                 false,
             ),

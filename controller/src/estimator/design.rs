@@ -114,7 +114,7 @@ impl FilterDesign {
         q_w.view_mut((0, 0), (nx, nx))
             .copy_from(&diag_sq(&e.process_std, nx));
         q_w.view_mut((nx, nx), (nd, nd))
-            .copy_from(&diag_sq(&e.disturbance_std, nd));
+            .copy_from(&diag_sq(&e.disturbance_std_for(s.plant.model), nd));
         let r_v = diag_sq(&e.measurement_std, nx);
         // The filter DARE is the LQR one of the dual pair (Aᵀ, Cᵀ).
         let (p, _, dare_residual) = solve_dare(&a_aug.transpose(), &c_aug.transpose(), &q_w, &r_v)
