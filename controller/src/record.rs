@@ -170,6 +170,33 @@ mod tests {
         assert_eq!(row.split(',').count(), h.split(',').count());
     }
 
+    /// With the estimator on, `xhat*` and `dhat*` follow the inputs; empty cells before
+    /// the first estimate.
+    #[test]
+    fn recorder_writes_estimate_columns() {
+        let mut buf = Vec::new();
+        {
+            let mut r = Recorder::with_estimate(&mut buf, 1, 1, Some((2, 1))).unwrap();
+            let tel = Telemetry {
+                ny: 1,
+                ..Default::default()
+            };
+            let i = Input::new(0, &[0.1], InputStatus::Optimal);
+            r.set_estimate(None);
+            r.record(0.0, 0, &i, &tel).unwrap();
+            r.set_estimate(Some(&[1.0, 2.0, 0.5]));
+            r.record(0.1, 0, &i, &tel).unwrap();
+        }
+        let text = String::from_utf8(buf).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(lines[0].ends_with(",u0,xhat0,xhat1,dhat0"), "{}", lines[0]);
+        assert!(lines[1].ends_with(",,,"), "{}", lines[1]);
+        assert!(lines[2].ends_with(",5.000000000e-1"), "{}", lines[2]);
+        for l in &lines {
+            assert_eq!(l.split(',').count(), lines[0].split(',').count());
+        }
+    }
+
     /// A full disk (the record a symlink to /dev/full): the error names the file.
     #[cfg(target_os = "linux")]
     #[test]

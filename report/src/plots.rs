@@ -467,13 +467,13 @@ fn disturbance_png(path: &Path, s: &Scenario, ctrl: &[CtrlRow]) -> Result<()> {
             .iter()
             .filter_map(|c| c.d_hat.get(i).filter(|v| v.is_finite()).map(|v| (c.t, *v)))
             .collect();
-        series.push((format!("d̂{i}"), pts, false, color));
+        series.push((format!("estimate d{i}"), pts, false, color));
         let truth: Vec<(f64, f64)> = ctrl
             .iter()
             .filter_map(|c| true_disturbance(s, c.t).and_then(|d| d.get(i).map(|v| (c.t, *v))))
             .collect();
         if !truth.is_empty() {
-            series.push((format!("d{i} (plant-sim)"), truth, true, color));
+            series.push((format!("true d{i} (plant-sim)"), truth, true, color));
         }
     }
     time_panel(&root, "estimated disturbance", "d", &series)?;

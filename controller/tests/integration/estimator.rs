@@ -168,3 +168,44 @@ fn estimator_ball_plate_random_wind_rejected() {
         }
     }
 }
+
+/// A user B_d of a built-in model whose disturbances cannot be told apart is refused
+/// by the design (what `--check` runs), naming the key.
+#[test]
+fn estimator_undetectable_bd_is_refused_naming_the_key() {
+    let text = std::fs::read_to_string(testing::scenario_path("ball_plate_t1.toml")).unwrap();
+    let rows: Vec<String> = (0..8)
+        .map(|i| {
+            if i == 4 {
+                "[1.0, 1.0]".into()
+            } else {
+                "[0.0, 0.0]".into()
+            }
+        })
+        .collect();
+    let text = format!(
+        "{text}\n[controller.estimator]\nkind = \"kalman\"\nbd = [{}]\n",
+        rows.join(", ")
+    );
+    let s = testing::parse(&text);
+    let err = Controller::from_scenario(&s).err().expect("refused");
+    assert!(err.to_string().contains("controller.estimator.bd"), "{err}");
+}
+
+/// The estimate is reset on request (a plant restart): the next step starts the
+/// filter afresh with d̂ = 0.
+#[test]
+fn estimator_reset_forgets_the_disturbance() {
+    let s = testing::parse(LINEAR);
+    let mut ctl = Controller::from_scenario(&s).expect("design");
+    let mut x = [0.0, 0.0];
+    for _ in 0..50 {
+        let out = ctl.step(&x, &[], &[0.5, 0.3], Duration::from_secs(5));
+        x = [0.5 * x[0] + out.u[0] + 0.2, 0.5 * x[1] + out.u[1]];
+    }
+    assert!(ctl.estimate().unwrap()[2] > 0.1);
+    ctl.reset_estimate();
+    assert!(ctl.estimate().is_none());
+    ctl.step(&x, &[], &[0.5, 0.3], Duration::from_secs(5));
+    assert_eq!(&ctl.estimate().unwrap()[2..], &[0.0, 0.0]);
+}
