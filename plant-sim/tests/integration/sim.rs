@@ -451,3 +451,25 @@ fn lockstep_counts_misses_ignores_stale_inputs_and_holds_safe_input() {
     assert_eq!(flags_of(5), flags::MISSED | flags::SAFE);
     assert_eq!(flags_of(7) & (flags::MISSED | flags::SAFE), 0);
 }
+
+/// A wind step changes the disturbance from the first sample at or after its time on:
+/// until then the run is the one without the step, bit for bit; after it, the wind acts.
+#[test]
+fn wind_step_applies_from_its_sample_on() {
+    let s = settings(vec![0.0; 8], 2, 0.25, 4);
+    let model = || Box::new(BallPlate::new(BallPlateParams::default()));
+    let mut plain = Simulator::new(model(), &s).unwrap();
+    let mut stepped = Simulator::new(model(), &s).unwrap();
+    stepped.set_wind_step(0.5, &[0.05, 0.0]).unwrap();
+    assert!(stepped.set_wind_step(f64::NAN, &[0.05, 0.0]).is_err());
+    assert!(stepped.set_wind_step(0.5, &[0.05]).is_err());
+    stepped.set_wind_step(0.5, &[0.05, 0.0]).unwrap();
+    for k in 0..4 {
+        plain.advance(|_, _, _| {}).unwrap();
+        stepped.advance(|_, _, _| {}).unwrap();
+        if k < 2 {
+            assert_eq!(plain.state(), stepped.state(), "before the step, k = {k}");
+        }
+    }
+    assert!(stepped.state()[4] > plain.state()[4], "the wind pushes ṗ1");
+}
