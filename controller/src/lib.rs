@@ -153,6 +153,7 @@ pub mod clearance;
 pub mod control;
 pub mod design;
 pub mod escape;
+pub mod estimator;
 pub mod invariant;
 pub mod monitor;
 pub mod node;

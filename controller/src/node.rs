@@ -27,7 +27,7 @@ use common::topics::{
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSetGuard, WaitSetRunResult};
 
-use crate::record::Recorder;
+use crate::record::{ExtraColumns, Recorder};
 use crate::runtime::{Admission, Answer, Counters, Runtime};
 
 /// Realtime settings of the process (each refusal is logged and the run continues without it).
@@ -309,8 +309,9 @@ pub fn run(opts: &RunOptions) -> Result<()> {
 
     let csv_path = out.join("controller.csv");
     let clearance = rt.controller().clearance_step().is_some();
-    let extra = rt.escape().columns();
-    let mut rec = Recorder::with_columns(RowFile::create(&csv_path)?, ny, nu, clearance, &extra)?;
+    let mut extra = ExtraColumns::new(rt.escape().columns(), rt.controller().estimate_dims());
+    let mut rec =
+        Recorder::with_columns(RowFile::create(&csv_path)?, ny, nu, clearance, &extra.names)?;
     std::fs::write(out.join(".ready-controller"), b"ready\n").context("write ready file")?;
     tracing::info!("ready");
 
@@ -323,6 +324,7 @@ pub fn run(opts: &RunOptions) -> Result<()> {
         &ports,
         &ws,
         &mut rec,
+        &mut extra,
         &mut progress,
         &mut timing,
         lockstep,
@@ -337,6 +339,7 @@ fn serve(
     ports: &Ports,
     ws: &WaitSet<ipc::Service>,
     rec: &mut Recorder<RowFile>,
+    extra: &mut ExtraColumns,
     progress: &mut Progress,
     timing: &mut LoopTiming,
     lockstep: bool,
@@ -407,8 +410,8 @@ fn serve(
                 ports.tel_tx.send(&tel)?;
                 let clear = rt.controller().clearance_step();
                 let t = st.t_sim_ns as f64 * 1e-9;
-                let extra = rt.escape().values();
-                rec.record_with(t, rt.last_staleness(), &input, &tel, clear, extra)?;
+                let values = extra.fill(rt.escape().values(), rt.controller().estimate());
+                rec.record_with(t, rt.last_staleness(), &input, &tel, clear, values)?;
                 progress.update(&st, &tel, rt.counters());
             }
             Answer::Duplicate(mut input) => {

@@ -9,7 +9,9 @@
 //! hard clearance on, then `clear_deficit,clear_slack,clear_action` (the published plan's
 //! largest deficit in m, whether the SQP's plan crossed the clearance, what the check did);
 //! then the named numeric columns of the other features that are switched on
-//! ([`Recorder::with_columns`]). With every feature off the header is the paper's alone.
+//! ([`Recorder::with_columns`], [`ExtraColumns`]: the escape layer's, then the estimator's
+//! `xhat0..` (nx, absolute) and `dhat0..` (n_d), empty before the filter's first
+//! measurement). With every feature off the header is the paper's alone.
 
 use common::msg::{Input, InputStatus, Telemetry};
 
@@ -151,6 +153,48 @@ impl<W: std::io::Write> Recorder<W> {
     }
 }
 
+/// The named numeric columns of the switched-on features: the escape layer's, then the
+/// estimator's `xhat0..`, `dhat0..`. The row buffer is allocated once.
+pub struct ExtraColumns {
+    /// Column names, in row order.
+    pub names: Vec<String>,
+    n_escape: usize,
+    n_est: usize,
+    row: Vec<f64>,
+}
+
+impl ExtraColumns {
+    /// The columns of the escape layer (`escape`) and of an estimator of dimensions
+    /// `est_dims` = (nx, n_d), when it is on.
+    pub fn new(escape: Vec<String>, est_dims: Option<(usize, usize)>) -> Self {
+        let n_escape = escape.len();
+        let mut names = escape;
+        let (nx, nd) = est_dims.unwrap_or((0, 0));
+        names.extend((0..nx).map(|i| format!("xhat{i}")));
+        names.extend((0..nd).map(|i| format!("dhat{i}")));
+        let row = Vec::with_capacity(names.len());
+        ExtraColumns {
+            names,
+            n_escape,
+            n_est: nx + nd,
+            row,
+        }
+    }
+
+    /// One row's values: each feature's own, NaN (an empty cell) where it has none yet.
+    pub fn fill(&mut self, escape: &[f64], estimate: Option<&[f64]>) -> &[f64] {
+        self.row.clear();
+        for i in 0..self.n_escape {
+            self.row.push(escape.get(i).copied().unwrap_or(f64::NAN));
+        }
+        match estimate {
+            Some(e) if e.len() == self.n_est => self.row.extend_from_slice(e),
+            _ => self.row.extend(std::iter::repeat_n(f64::NAN, self.n_est)),
+        }
+        &self.row
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -206,6 +250,38 @@ mod tests {
         );
         assert!(lines[1].ends_with(",1.5,,"), "{}", lines[1]);
         assert_eq!(lines[1].split(',').count(), lines[0].split(',').count());
+    }
+
+    /// The estimator's columns follow the escape layer's; before the first estimate
+    /// they are empty, and every row keeps the header's width.
+    #[test]
+    fn extra_columns_escape_then_estimate() {
+        let mut x = ExtraColumns::new(vec!["stalled".into()], Some((2, 1)));
+        assert_eq!(x.names, ["stalled", "xhat0", "xhat1", "dhat0"]);
+        assert_eq!(x.fill(&[1.0], Some(&[1.0, 2.0, 0.5])), &[1.0, 1.0, 2.0, 0.5]);
+        let row = x.fill(&[], None).to_vec();
+        assert_eq!(row.len(), 4);
+        assert!(row.iter().all(|v| v.is_nan()));
+        let mut buf = Vec::new();
+        {
+            let mut r = Recorder::with_columns(&mut buf, 1, 1, false, &x.names).unwrap();
+            let tel = Telemetry {
+                ny: 1,
+                ..Default::default()
+            };
+            let i = Input::new(0, &[0.1], InputStatus::Optimal);
+            r.record_with(0.0, 0, &i, &tel, None, &row).unwrap();
+            let vals = x.fill(&[0.0], Some(&[1.0, 2.0, 0.5]));
+            r.record_with(0.1, 0, &i, &tel, None, vals).unwrap();
+        }
+        let text = String::from_utf8(buf).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(lines[0].ends_with(",u0,stalled,xhat0,xhat1,dhat0"), "{}", lines[0]);
+        assert!(lines[1].ends_with(",,,,"), "{}", lines[1]);
+        assert!(lines[2].ends_with(",0,1,2,0.5"), "{}", lines[2]);
+        for l in &lines {
+            assert_eq!(l.split(',').count(), lines[0].split(',').count());
+        }
     }
 
     /// A full disk (the record a symlink to /dev/full): the error names the file.

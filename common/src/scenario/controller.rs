@@ -1,12 +1,13 @@
 //! `[controller]`: sample time, horizon, weights, bounds, target and schedule,
 //! with its subsections `[controller.invariant_set]`, `[controller.avoidance]`
-//! ([`AvoidanceConfig`]) and `[controller.solver]` ([`SolverConfig`]).
+//! ([`AvoidanceConfig`]), `[controller.solver]` ([`SolverConfig`]) and
+//! `[controller.estimator]` ([`EstimatorConfig`]).
 
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use super::{AvoidanceConfig, EscapeConfig, SolverConfig};
+use super::{AvoidanceConfig, EscapeConfig, EstimatorConfig, SolverConfig};
 
 /// Discretisation of a continuous prediction model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
@@ -158,6 +159,9 @@ pub struct ControllerConfig {
     /// Stall detection and detours out of the avoidance penalty's local minima.
     #[serde(default)]
     pub escape: EscapeConfig,
+    /// The disturbance estimator of offset-free tracking (off by default).
+    #[serde(default)]
+    pub estimator: EstimatorConfig,
 }
 
 /// `[controller.invariant_set]`: offline computation of Ω_tᵃ and its cache.

@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 mod avoidance;
 mod controller;
 mod escape;
+mod estimator;
 pub mod limits;
 mod plant;
 mod run;
@@ -40,9 +41,10 @@ pub use controller::{
     Terminal, Weight,
 };
 pub use escape::{EscapeConfig, MAX_ESCAPE_CELLS, MAX_ESCAPE_MEMORY, MAX_STALL_WINDOW_SAMPLES};
+pub use estimator::{EstimatorConfig, EstimatorKind, MAX_DISTURBANCES, detectability_rank};
 pub use plant::{
     BallPlateParams, FailsafeKind, LinearParams, ModelKind, NoiseConfig, PlantConfig,
-    QuadrotorParams, TimeDomain,
+    QuadrotorParams, TimeDomain, WindStep,
 };
 pub use run::{RestartPolicy, RunConfig, RunMode};
 pub use sensor::{BeamPattern, SensorConfig, SensorMode, SensorNoise};

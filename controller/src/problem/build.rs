@@ -206,6 +206,7 @@ impl Problem {
             r_diag,
             out_terms,
             clear,
+            shift: None,
         };
         let t = c.target.clone();
         pb.set_target(&t);

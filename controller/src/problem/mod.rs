@@ -16,10 +16,13 @@ use crate::design::Design;
 use crate::penalty::{KeepIn, KeepOut};
 use crate::qp::QpData;
 
+pub use disturbance::{DisturbanceShift, ShiftError};
+
 mod build;
 mod clearance;
 mod constraint_rows;
 mod cost_rows;
+mod disturbance;
 mod evaluate;
 mod linearize;
 #[cfg(test)]
@@ -269,6 +272,8 @@ pub struct Problem {
     out_terms: Vec<OutTerms>,
     /// The hard clearance (off when its row count is 0).
     pub clear: clearance::Clearance,
+    /// The disturbance shift, when the estimator is on ([`Problem::set_disturbance`]).
+    shift: Option<DisturbanceShift>,
 }
 
 impl Problem {

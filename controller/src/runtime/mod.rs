@@ -320,12 +320,13 @@ impl Runtime {
     }
 
     /// Forgets everything that belongs to the plant's previous run: the answered
-    /// sequence, the obstacle set and its sequence, the warm start, the staleness and
-    /// the safe-stop steady state.
+    /// sequence, the obstacle set and its sequence, the warm start, the disturbance
+    /// estimate, the staleness and the safe-stop steady state.
     fn reset_run(&mut self) {
         self.last = None;
         self.accepted = None;
         self.ctrl.reset();
+        self.ctrl.reset_estimate();
         self.obstacles.clear();
         self.obstacles_seq = None;
         if self.early_set.take().is_some() {
@@ -408,6 +409,7 @@ impl Runtime {
             tel.flags = flags;
             self.safe_input(st.values());
             self.ctrl.clearance_unchecked();
+            self.ctrl.note_input(&self.safe_cmd);
             Input::new(st.seq, &self.safe_cmd, InputStatus::SafeStop)
         } else {
             // The escape layer may put a waypoint in the target's place; its planner's
