@@ -258,7 +258,10 @@ mod tests {
     fn extra_columns_escape_then_estimate() {
         let mut x = ExtraColumns::new(vec!["stalled".into()], Some((2, 1)));
         assert_eq!(x.names, ["stalled", "xhat0", "xhat1", "dhat0"]);
-        assert_eq!(x.fill(&[1.0], Some(&[1.0, 2.0, 0.5])), &[1.0, 1.0, 2.0, 0.5]);
+        assert_eq!(
+            x.fill(&[1.0], Some(&[1.0, 2.0, 0.5])),
+            &[1.0, 1.0, 2.0, 0.5]
+        );
         let row = x.fill(&[], None).to_vec();
         assert_eq!(row.len(), 4);
         assert!(row.iter().all(|v| v.is_nan()));
@@ -276,7 +279,11 @@ mod tests {
         }
         let text = String::from_utf8(buf).unwrap();
         let lines: Vec<&str> = text.lines().collect();
-        assert!(lines[0].ends_with(",u0,stalled,xhat0,xhat1,dhat0"), "{}", lines[0]);
+        assert!(
+            lines[0].ends_with(",u0,stalled,xhat0,xhat1,dhat0"),
+            "{}",
+            lines[0]
+        );
         assert!(lines[1].ends_with(",,,,"), "{}", lines[1]);
         assert!(lines[2].ends_with(",0,1,2,0.5"), "{}", lines[2]);
         for l in &lines {
