@@ -49,7 +49,10 @@ impl Controller {
             return self.step_measured(x, sensed, target, budget);
         };
         off.est.update(x);
-        if off.est.started() {
+        // A state the filter cannot take goes to the measured-state step as is (which
+        // stops safely on it) rather than leaving the last estimate in charge.
+        let usable = x.len() == self.nx() && x.iter().all(|v| v.is_finite());
+        if off.est.started() && usable {
             self.apply_shift(&mut off);
             if target.len() == self.ny() && target.iter().all(|v| v.is_finite()) {
                 self.pb.set_target(target);

@@ -209,3 +209,13 @@ fn estimator_reset_forgets_the_disturbance() {
     ctl.step(&x, &[], &[0.5, 0.3], Duration::from_secs(5));
     assert_eq!(&ctl.estimate().unwrap()[2..], &[0.0, 0.0]);
 }
+
+/// A non-finite state is not hidden behind the last estimate: the step stops safely.
+#[test]
+fn estimator_non_finite_state_stops_safely() {
+    let s = testing::parse(LINEAR);
+    let mut ctl = Controller::from_scenario(&s).expect("design");
+    ctl.step(&[0.1, 0.0], &[], &[0.5, 0.3], Duration::from_secs(5));
+    let out = ctl.step(&[f64::NAN, 0.0], &[], &[0.5, 0.3], Duration::from_secs(5));
+    assert_eq!(out.status, controller::Status::SafeStop);
+}
