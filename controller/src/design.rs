@@ -407,6 +407,23 @@ impl Design {
         }
     }
 
+    /// The interval hull [lo, hi] of output `i` (absolute) over the state and input
+    /// bounds: y_i = y_eq,i + Σ_j c_ij x_j + Σ_j d_ij u_j, each term at its extreme.
+    pub fn output_interval(&self, i: usize) -> (f64, f64) {
+        let (mut l, mut h) = (self.y_eq[i], self.y_eq[i]);
+        let terms = (0..self.nx)
+            .map(|j| (self.c[(i, j)], self.x_lo[j], self.x_hi[j]))
+            .chain((0..self.nu).map(|j| (self.d[(i, j)], self.u_lo[j], self.u_hi[j])));
+        for (g, a, b) in terms {
+            if g != 0.0 {
+                let (p, q) = (g * a, g * b);
+                l += p.min(q);
+                h += p.max(q);
+            }
+        }
+        (l, h)
+    }
+
     /// Builds the design from a validated scenario.
     ///
     /// The steps run in a fixed order, and the first that fails names the reason:

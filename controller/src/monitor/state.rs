@@ -41,20 +41,7 @@ impl Rejected {
     }
 }
 
-/// Percentiles of the solve times in the sliding window, µs.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Percentiles {
-    /// Samples in the window.
-    pub n: usize,
-    /// Median.
-    pub p50: f64,
-    /// 90th percentile.
-    pub p90: f64,
-    /// 99th percentile.
-    pub p99: f64,
-    /// Maximum.
-    pub max: f64,
-}
+pub use common::stats::Percentiles;
 
 /// The monitor's view of a run, updated message by message.
 #[derive(Debug, Clone)]
@@ -186,23 +173,19 @@ impl MonitorState {
         Some(e2.sqrt())
     }
 
-    /// Solve-time percentiles over the window (nearest rank), µs.
+    /// Solve-time percentiles over the window (nearest rank), µs; all zero when empty.
     pub fn percentiles(&mut self) -> Percentiles {
         self.scratch.clear();
-        self.scratch.extend(self.window.iter().copied());
+        self.scratch
+            .extend(self.window.iter().copied().filter(|v| !v.is_nan()));
         self.scratch.sort_unstable_by(f64::total_cmp);
-        let n = self.scratch.len();
-        if n == 0 {
-            return Percentiles::default();
-        }
-        let rank = |q: f64| self.scratch[((q * n as f64).ceil() as usize).clamp(1, n) - 1];
-        Percentiles {
-            n,
-            p50: rank(0.50),
-            p90: rank(0.90),
-            p99: rank(0.99),
-            max: self.scratch[n - 1],
-        }
+        Percentiles::of_sorted(&self.scratch).unwrap_or(Percentiles {
+            n: 0,
+            p50: 0.0,
+            p90: 0.0,
+            p99: 0.0,
+            max: 0.0,
+        })
     }
 
     /// Capacity of the solve-time window, steps.

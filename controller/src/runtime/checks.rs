@@ -74,17 +74,7 @@ impl OutputBox {
         let mut lo = Vec::with_capacity(d.ny);
         let mut hi = Vec::with_capacity(d.ny);
         for i in 0..d.ny {
-            let (mut l, mut h) = (d.y_eq[i], d.y_eq[i]);
-            let terms = (0..d.nx)
-                .map(|j| (d.c[(i, j)], d.x_lo[j], d.x_hi[j]))
-                .chain((0..d.nu).map(|j| (d.d[(i, j)], d.u_lo[j], d.u_hi[j])));
-            for (g, a, b) in terms {
-                if g != 0.0 {
-                    let (p, q) = (g * a, g * b);
-                    l += p.min(q);
-                    h += p.max(q);
-                }
-            }
+            let (l, h) = d.output_interval(i);
             let w = h - l;
             lo.push(l - w);
             hi.push(h + w);
