@@ -212,12 +212,7 @@ impl HardRegion {
             }
             HardRegion::Box { c, h, rot, r } => {
                 let mut g = [0.0; 3];
-                let ko = KeepOut::Box {
-                    c: *c,
-                    h: *h,
-                    rot: *rot,
-                    margin: 0.0,
-                };
+                let ko = unit_box(c, h, rot);
                 // g = −sd
                 r + ko.eval(y, d, &mut g)
             }
@@ -250,12 +245,7 @@ impl HardRegion {
             }
             HardRegion::Box { c, h, rot, r } => {
                 let mut g = [0.0; 3];
-                let ko = KeepOut::Box {
-                    c: *c,
-                    h: *h,
-                    rot: *rot,
-                    margin: 0.0,
-                };
+                let ko = unit_box(c, h, rot);
                 ko.eval(ybar, d, &mut g);
                 // ∇sd = −g
                 let n = unit([-g[0], -g[1], -g[2]], d);
@@ -281,6 +271,16 @@ impl HardRegion {
                 (n, dot(&n, c, d) + q.max(0.0).sqrt())
             }
         }
+    }
+}
+
+/// The box as a keep-out region without margin: its signed distance is the clearance's.
+fn unit_box(c: &[f64; 3], h: &[f64; 3], rot: &[[f64; 3]; 3]) -> KeepOut {
+    KeepOut::Box {
+        c: *c,
+        h: *h,
+        rot: *rot,
+        margin: 0.0,
     }
 }
 
