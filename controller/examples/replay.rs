@@ -158,8 +158,8 @@ fn obstacles(path: &Path) -> anyhow::Result<HashMap<u64, Vec<Obstacle>>> {
 }
 
 /// One replayed step: wall time (ms), sequence number, QPs, factorisations,
-/// status.
-type Step = (f64, u64, u32, u32, Status);
+/// status, and the wall time outside the QP solves (ms).
+type Step = (f64, u64, u32, u32, Status, f64);
 
 /// Recorded states by sequence number.
 type States = Vec<(u64, Vec<f64>)>;
@@ -211,7 +211,8 @@ fn replay(
         let t0 = Instant::now();
         let out = ctl.step(x, o, target, budget);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
-        steps.push((ms, *seq, out.sqp_iters, out.qp_iters, out.status));
+        let outside = ms - out.qp_time.as_secs_f64() * 1e3;
+        steps.push((ms, *seq, out.sqp_iters, out.qp_iters, out.status, outside));
     }
     steps
 }
@@ -276,6 +277,15 @@ fn report(ctl: &Controller, s: &Scenario, steps: &mut [Step], args: &Args) -> an
         qi(99.0),
         qi(100.0)
     );
+    let mut o: Vec<f64> = steps.iter().map(|s| s.5).collect();
+    stats::sort_samples(&mut o);
+    let qo = |p: f64| stats::percentile(&o, p).unwrap_or(f64::NAN);
+    outln!(
+        "[replay] time outside the QP solves per step (model, costs, line search, publish check): median {:.3} ms  p99 {:.3}  max {:.3}",
+        qo(50.0),
+        qo(99.0),
+        qo(100.0)
+    );
     let mut by_status = std::collections::BTreeMap::<String, usize>::new();
     for st in steps.iter() {
         *by_status.entry(format!("{:?}", st.4)).or_default() += 1;
@@ -284,8 +294,10 @@ fn report(ctl: &Controller, s: &Scenario, steps: &mut [Step], args: &Args) -> an
     outln!("[replay] step statuses: {}", list.join(", "));
     if let Some(k) = args.worst {
         steps.sort_by(|a, b| b.0.total_cmp(&a.0));
-        for (ms, seq, sqp, ipm, status) in steps.iter().take(k) {
-            outln!("  seq {seq}: {ms:.3} ms, {sqp} QPs, {ipm} factorisations, {status:?}");
+        for (ms, seq, sqp, ipm, status, outside) in steps.iter().take(k) {
+            outln!(
+                "  seq {seq}: {ms:.3} ms ({outside:.3} outside the QPs), {sqp} QPs, {ipm} factorisations, {status:?}"
+            );
         }
     }
     Ok(())

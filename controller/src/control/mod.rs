@@ -28,6 +28,9 @@ pub use fallback::{ClearAction, ClearanceCounters, ClearanceStep};
 pub use report::{DesignReport, check_scenario};
 use sqp::SqpRun;
 
+/// Per step, the share of the post-QP work's estimate kept when the work was shorter.
+const TAIL_DECAY: f64 = 0.9;
+
 /// Status of one step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Status {
@@ -128,6 +131,9 @@ pub struct Controller {
     dx0: Vec<f64>,
     inject: Option<Plan>,
     qp_est: Duration,
+    /// Decaying maximum of the work after the last QP of a step (line search,
+    /// publish check, outcome): the QP deadline leaves at least this much.
+    tail_est: Duration,
     out: StepOutcome,
     /// Scratch plans of the clearance check.
     alt: Plan,
@@ -232,6 +238,7 @@ impl Controller {
             sensed: vec![None; cap],
             order: Vec::with_capacity(common::msg::MAX_OBSTACLES.max(64)),
             qp_est: Duration::ZERO,
+            tail_est: Duration::ZERO,
             out,
             offset: None,
             pb,
@@ -465,7 +472,12 @@ impl Controller {
     ) -> &StepOutcome {
         let t0 = Instant::now();
         let deadline = t0 + budget;
-        let reserve = (budget / 10).min(Duration::from_micros(300));
+        // The tail's estimate takes at most half the budget, and decays every
+        // step, so one slow tail (a preemption) never starves the QPs for long.
+        let reserve = (budget / 10)
+            .min(Duration::from_micros(300))
+            .max(self.tail_est.min(budget / 2));
+        self.tail_est = self.tail_est.mul_f64(TAIL_DECAY);
         let qp_deadline = deadline.checked_sub(reserve).unwrap_or(deadline);
         let Some(v_cand) = self.prepare(x, sensed, target) else {
             return self.safe_stop(t0);
@@ -473,7 +485,11 @@ impl Controller {
         let mut run = self.sqp(v_cand, qp_deadline);
         let qp_plan = run.qp_plan;
         self.guard_clearance(&mut run, qp_plan);
-        self.write_outcome(&run, v_cand, t0)
+        self.write_outcome(&run, v_cand, t0);
+        if let Some(t) = run.last_qp_end {
+            self.tail_est = self.tail_est.max(t.elapsed());
+        }
+        &self.out
     }
 
     /// Loads the state, target and sensed obstacles and builds the warm-start

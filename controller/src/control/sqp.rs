@@ -57,6 +57,8 @@ pub(super) struct SqpRun {
     pub(super) full_step: bool,
     /// `qpp` holds a QP plan of this step.
     pub(super) qp_plan: bool,
+    /// When the last QP returned.
+    pub(super) last_qp_end: Option<Instant>,
 }
 
 impl SqpRun {
@@ -85,6 +87,7 @@ impl SqpRun {
             qp_time: Duration::ZERO,
             full_step: false,
             qp_plan: false,
+            last_qp_end: None,
         }
     }
 }
@@ -174,7 +177,9 @@ impl Controller {
         );
         let tq = Instant::now();
         let res = self.solver.solve(Some(qp_deadline));
-        let dt = tq.elapsed();
+        let end = Instant::now();
+        let dt = end.saturating_duration_since(tq);
+        run.last_qp_end = Some(end);
         run.qp_time += dt;
         run.sqp_iters += 1;
         run.qp_iters += res.iterations;

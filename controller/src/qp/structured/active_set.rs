@@ -171,10 +171,9 @@ impl StructuredQp {
             products_ok: false,
             prev_moved: None,
         };
+        self.as_pace.restart();
         while run.facts < AS_FACT_MAX {
-            if let Some(dl) = deadline
-                && Instant::now() >= dl
-            {
+            if !self.as_pace.next_fits(Instant::now(), deadline) {
                 return (false, run.facts);
             }
             let carry = self.factorise_guess(&mut run);

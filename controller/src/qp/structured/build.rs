@@ -13,6 +13,7 @@ use super::kkt_map::{
     riccati_copies, row_redo, stable_slacks,
 };
 use super::newton::{Direction, Work};
+use super::pace::Pace;
 use super::residuals::Products;
 use super::structure::{
     Geometry, block_members, elastic_slacks, find_leaves, kkt_entries, nonzero_columns,
@@ -217,7 +218,10 @@ fn allocate(
         dir: Direction::zeros(n, me, mi),
         work: Work::zeros(n, me, mi),
         aset: ActiveSet::new(mi),
+        cut_last: false,
         req: Requests::default(),
+        ipm_pace: Pace::default(),
+        as_pace: Pace::default(),
         stats: Stats::default(),
     }
 }

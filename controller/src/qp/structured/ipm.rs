@@ -118,7 +118,7 @@ impl StructuredQp {
     fn start_point(&mut self, warm: bool, deadline: Option<Instant>) -> (bool, u32) {
         let mut as_ok = false;
         let mut iters = 0u32;
-        if warm && self.opt.formulation.active_set && self.mi > 0 {
+        if warm && self.opt.formulation.active_set && self.mi > 0 && !self.cut_last {
             let (ok, facts) = self.active_set_solve(deadline);
             as_ok = ok;
             iters = facts;
@@ -147,6 +147,7 @@ impl StructuredQp {
         floor: Option<f64>,
         deadline: Option<Instant>,
     ) -> QpStatus {
+        self.ipm_pace.restart();
         loop {
             let r = self.residuals();
             let merit = match self.ipm_stop(&r, st, floor, deadline) {
@@ -227,9 +228,7 @@ impl StructuredQp {
         if st.iters >= self.opt.max_iter {
             return ControlFlow::Break(QpStatus::MaxIterations);
         }
-        if let Some(dl) = deadline
-            && Instant::now() >= dl
-        {
+        if !self.ipm_pace.next_fits(Instant::now(), deadline) {
             return ControlFlow::Break(QpStatus::Deadline);
         }
         ControlFlow::Continue(merit)
@@ -404,6 +403,7 @@ impl StructuredQp {
             self.it.copy_from(&self.best);
         }
         self.aset.guess_certified = as_ok || st.polished;
+        self.cut_last = status == QpStatus::Deadline;
         self.has_point = status.has_iterate() && self.it.z.iter().all(|v| v.is_finite());
         for j in 0..self.n {
             self.sol[j] = self.scale.dsc[j] * self.best.z[j];

@@ -38,6 +38,7 @@ mod kkt;
 mod kkt_map;
 mod newton;
 mod options;
+mod pace;
 mod pairs;
 mod residuals;
 mod riccati;
@@ -60,6 +61,7 @@ use equilibration::Scaling;
 use iterate::Point;
 use kkt::{Kkt, KktAssembly};
 use newton::{Direction, Work};
+use pace::Pace;
 use residuals::Products;
 use update::UpdateMap;
 
@@ -90,6 +92,11 @@ pub struct StructuredQp {
     /// holds one.
     warm: Point,
     has_point: bool,
+    /// The last solve ended at its deadline: its point is an interior iterate,
+    /// not an optimum, so the next warm solve continues the interior-point
+    /// method from it instead of guessing an active set from it.
+    cut_last: bool,
+
     /// The returned solution, unscaled.
     sol: Vec<f64>,
     /// The residual vectors and products of the current point.
@@ -102,6 +109,10 @@ pub struct StructuredQp {
     aset: ActiveSet,
     /// What the caller asked of the next solve.
     req: Requests,
+    /// The iteration clocks of the interior-point loop and of the active-set
+    /// loop (start and polish), across solves.
+    ipm_pace: Pace,
+    as_pace: Pace,
     /// What the backend did since construction (diagnostics).
     pub stats: Stats,
 }

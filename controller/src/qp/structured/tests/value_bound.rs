@@ -23,6 +23,42 @@ fn past_deadline_returns_an_iterate() {
     assert!(st.solution().iter().all(|v| v.is_finite()));
 }
 
+/// After a solve cut by its deadline, the next warm solve continues the
+/// interior-point method from the cut iterate (no active-set start: the cut
+/// point is no optimum to guess from) and reaches Clarabel's optimum.
+#[test]
+fn a_cut_solve_is_continued_by_the_interior_point_method() {
+    let s = scenario("uav_cluttered.toml");
+    let qps = record_qps(&s, 8, 4, 2);
+    let mut st = StructuredQp::new(&qps[0], StructuredOptions::default()).unwrap();
+    st.update(&qps[0]).unwrap();
+    assert_eq!(st.solve(None).status, QpStatus::Solved);
+    for qp in &qps[1..] {
+        st.update(qp).unwrap();
+        st.warm_start_next(true);
+        assert_eq!(st.solve(Some(Instant::now())).status, QpStatus::Deadline);
+        let before = st.stats;
+        st.update(qp).unwrap();
+        st.warm_start_next(true);
+        let r = st.solve(None);
+        assert_eq!(r.status, QpStatus::Solved);
+        assert!(r.iterations > 0);
+        assert_eq!(st.stats.as_solved, before.as_solved, "no active-set start");
+        assert_eq!(st.stats.as_wasted, before.as_wasted, "no active-set start");
+        let cl = clarabel_optimum(qp);
+        let (p, c) = (qp.objective(st.solution()), qp.objective(cl.solution()));
+        assert!(
+            (p - c).abs() <= 1e-6 * (1.0 + c.abs()),
+            "{p} vs Clarabel {c}"
+        );
+        // the solve after the continued one may guess again
+        st.update(qp).unwrap();
+        st.warm_start_next(true);
+        assert_eq!(st.solve(None).status, QpStatus::Solved);
+        assert!(st.stats.as_solved + st.stats.as_wasted > before.as_solved + before.as_wasted);
+    }
+}
+
 /// The value bound of [`QpSolver::stop_at_value_bound`] against the optimum
 /// p* of Clarabel at 1e-10, on seeded random multistage QPs started cold (the
 /// largest residuals): a floor above p* must never stop the solve (it ends
