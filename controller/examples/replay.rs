@@ -26,8 +26,9 @@ use controller::{Controller, Status};
 /// Prints one line: percentiles of the wall time per step, SQP iterations and
 /// factorisations (interior-point iterations, plus the structured backend's
 /// active-set factorisations), how many steps used 1, 2 or 3 QPs; then the
-/// backend's counters, the factorisations' percentiles and how many steps ended
-/// with each status (with a short `--budget-s`, the steps cut by the deadline).
+/// backend's counters, the factorisations' percentiles, the percentiles of the
+/// time outside the QP solves and how many steps ended with each status (with a
+/// short `--budget-s`, the steps cut by the deadline).
 #[derive(Parser, Debug)]
 #[command(verbatim_doc_comment)]
 struct Args {
