@@ -96,7 +96,6 @@ pub struct StructuredQp {
     /// not an optimum, so the next warm solve continues the interior-point
     /// method from it instead of guessing an active set from it.
     cut_last: bool,
-
     /// The returned solution, unscaled.
     sol: Vec<f64>,
     /// The residual vectors and products of the current point.

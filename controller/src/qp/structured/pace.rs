@@ -2,8 +2,8 @@
 //! deadline.
 //!
 //! A loop that only asks "is the deadline past?" before an iteration ends up to
-//! one iteration after it (at N = 150 in real time, ~1–2 ms past a 6 ms
-//! budget). Each loop instead keeps a decaying maximum of its own iteration's
+//! one iteration after it, and at long horizons one iteration is a large share
+//! of the budget. Each loop instead keeps a decaying maximum of its own iteration's
 //! wall time and starts an iteration only if that much time is left: a slow
 //! iteration (preemption, cold caches) is remembered for a few iterations.
 //! Each new run of the loop (the next solve) halves the estimate first: a run
