@@ -62,6 +62,11 @@ pub struct Counters {
     pub fallbacks: u64,
     /// Steps with status `safe_stop`.
     pub safe_stops: u64,
+    /// The longest run of consecutive steps that ended without a converged plan
+    /// (`iteration_limit` or `deadline_fallback`; `safe_stop` neither ends nor
+    /// extends it): a long one means the horizon does not fit the budget, and
+    /// each plan of the run only improves on the shifted one.
+    pub cut_streak_max: u64,
     /// Steps where a soft-constraint slack was active.
     pub slack_steps: u64,
     /// Steps in which a plan of an unconverged QP was refused because it lowered

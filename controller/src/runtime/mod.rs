@@ -98,6 +98,9 @@ pub struct Runtime {
     safe_dua: Vec<f64>,
     /// Safe-stop input buffer.
     safe_cmd: Vec<f64>,
+    /// Consecutive steps so far without a converged plan (see
+    /// [`Counters::cut_streak_max`]).
+    cut_streak: u64,
     counters: Counters,
     throttle: Throttle,
     flags: u32,
@@ -153,6 +156,7 @@ impl Runtime {
             safe_dxa: vec![0.0; nx],
             safe_dua: vec![0.0; nu],
             safe_cmd: vec![0.0; nu],
+            cut_streak: 0,
             counters: Counters::default(),
             throttle: Throttle::default(),
             flags: 0,
@@ -438,6 +442,15 @@ impl Runtime {
                 Status::IterationLimit => self.counters.iteration_limits += 1,
                 Status::DeadlineFallback => self.counters.fallbacks += 1,
                 Status::SafeStop => self.counters.safe_stops += 1,
+            }
+            match out.status {
+                Status::Optimal => self.cut_streak = 0,
+                Status::IterationLimit | Status::DeadlineFallback => {
+                    self.cut_streak += 1;
+                    let c = &mut self.counters;
+                    c.cut_streak_max = c.cut_streak_max.max(self.cut_streak);
+                }
+                Status::SafeStop => {}
             }
             if out.refused_trials > 0 {
                 self.counters.clearance_refusals += 1;

@@ -476,3 +476,43 @@ fn deterministic_under_mock_clock() {
     };
     assert_eq!(run(), run());
 }
+
+/// `cut_streak_max` is the longest run of consecutive answers without a
+/// converged plan, counted from the answers' own statuses: a budget no QP fits
+/// in, then a generous one, then the tight one again.
+#[test]
+fn the_longest_run_of_cut_steps_is_counted() {
+    let s = scenario("ball_plate_t1.toml", |t| t);
+    let mut rt = Runtime::new(&s).unwrap();
+    let x = s.plant.x0.clone();
+    let mut statuses = Vec::new();
+    for (k, budget) in [(0..6u64, 1u64), (6..10, 5_000_000_000), (10..13, 1)]
+        .into_iter()
+        .flat_map(|(r, b)| r.map(move |k| (k, b)))
+    {
+        rt.set_budget(Duration::from_nanos(budget));
+        let now = NOW + k * 250_000_000;
+        let Some(Answer::Fresh(i, _)) = rt.on_state(&state(k, &x, 0.25, now), now) else {
+            panic!("state {k} not answered")
+        };
+        statuses.push(InputStatus::from_u32(i.status).unwrap());
+    }
+    let (mut run, mut longest) = (0u64, 0u64);
+    for st in &statuses {
+        match st {
+            InputStatus::Optimal => run = 0,
+            InputStatus::IterationLimit | InputStatus::DeadlineFallback => {
+                run += 1;
+                longest = longest.max(run);
+            }
+            InputStatus::SafeStop => {}
+        }
+    }
+    // the tight budget cuts every step, the generous one converges
+    assert!(longest >= 5, "{statuses:?}");
+    assert!(
+        statuses[6..10].contains(&InputStatus::Optimal),
+        "{statuses:?}"
+    );
+    assert_eq!(rt.counters().cut_streak_max, longest, "{statuses:?}");
+}
