@@ -437,20 +437,22 @@ impl Runtime {
                 .escape
                 .observe(t, st.values(), out, &self.obstacles, &self.target);
             let status: InputStatus = out.status.into();
+            let c = &mut self.counters;
             match out.status {
-                Status::Optimal => self.counters.optimal += 1,
-                Status::IterationLimit => self.counters.iteration_limits += 1,
-                Status::DeadlineFallback => self.counters.fallbacks += 1,
-                Status::SafeStop => self.counters.safe_stops += 1,
-            }
-            match out.status {
-                Status::Optimal => self.cut_streak = 0,
-                Status::IterationLimit | Status::DeadlineFallback => {
-                    self.cut_streak += 1;
-                    let c = &mut self.counters;
-                    c.cut_streak_max = c.cut_streak_max.max(self.cut_streak);
+                Status::Optimal => {
+                    c.optimal += 1;
+                    self.cut_streak = 0;
                 }
-                Status::SafeStop => {}
+                Status::IterationLimit => c.iteration_limits += 1,
+                Status::DeadlineFallback => c.fallbacks += 1,
+                Status::SafeStop => c.safe_stops += 1,
+            }
+            if matches!(
+                out.status,
+                Status::IterationLimit | Status::DeadlineFallback
+            ) {
+                self.cut_streak += 1;
+                c.cut_streak_max = c.cut_streak_max.max(self.cut_streak);
             }
             if out.refused_trials > 0 {
                 self.counters.clearance_refusals += 1;
