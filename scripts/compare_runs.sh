@@ -8,7 +8,7 @@
 # release binaries, and runs every scenario through that revision's own
 # scripts/supervise.sh. Then it compares trajectory.csv and controller.csv of
 # each scenario column by column: every column must be byte-identical except the
-# timing columns (solve_us, latency_us, and any column named *_wall_us or
+# timing columns (solve_us, latency_us, planner_us, and any column named *_wall_us or
 # *_wall_ns). Exit 0 if all match, 1 if any differs, 2 on a usage or
 # build error. The default scenarios are the three reference runs. The checkouts
 # are removed when it ends; binaries and run folders stay under --work.
@@ -34,7 +34,7 @@ done
 compare_csv() {
   python3 - "$1" "$2" <<'PY'
 import csv, sys
-TIMING = {"solve_us", "latency_us"}
+TIMING = {"solve_us", "latency_us", "planner_us"}
 def timing(name):
     return name in TIMING or name.endswith("_wall_us") or name.endswith("_wall_ns")
 def load(p):
