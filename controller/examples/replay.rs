@@ -27,8 +27,11 @@ use controller::{Controller, Status};
 /// factorisations (interior-point iterations, plus the structured backend's
 /// active-set factorisations), how many steps used 1, 2 or 3 QPs; then the
 /// backend's counters, the factorisations' percentiles, the percentiles of the
-/// time outside the QP solves and how many steps ended with each status (with a
-/// short `--budget-s`, the steps cut by the deadline).
+/// time outside the QP solves, how many steps ended with each status (with a
+/// short `--budget-s`, the steps cut by the deadline), and the floors on the
+/// step time that a second core could reach (see `bounds`). `--worst` lists
+/// each slow step's time in factorisations and solves and in failed
+/// active-set starts.
 #[derive(Parser, Debug)]
 #[command(verbatim_doc_comment)]
 struct Args {
@@ -158,9 +161,25 @@ fn obstacles(path: &Path) -> anyhow::Result<HashMap<u64, Vec<Obstacle>>> {
     Ok(out)
 }
 
-/// One replayed step: wall time (ms), sequence number, QPs, factorisations,
-/// status, and the wall time outside the QP solves (ms).
-type Step = (f64, u64, u32, u32, Status, f64);
+/// One replayed step.
+struct Step {
+    /// Wall time, ms.
+    ms: f64,
+    seq: u64,
+    /// QPs solved.
+    qps: u32,
+    /// Factorisations (all paths).
+    facts: u32,
+    status: Status,
+    /// Wall time outside the QP solves, ms.
+    outside: f64,
+    /// Factorisations and wall time (ms) of the active-set starts that handed
+    /// their QP on to the interior-point method.
+    as_facts: u64,
+    as_ms: f64,
+    /// Wall time inside the factorisations and the KKT solves, ms.
+    kkt_ms: f64,
+}
 
 /// Recorded states by sequence number.
 type States = Vec<(u64, Vec<f64>)>;
@@ -209,11 +228,24 @@ fn replay(
                 .with_env_filter("controller=trace")
                 .try_init();
         }
+        let c0 = ctl.solver_counters();
         let t0 = Instant::now();
         let out = ctl.step(x, o, target, budget);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
-        let outside = ms - out.qp_time.as_secs_f64() * 1e3;
-        steps.push((ms, *seq, out.sqp_iters, out.qp_iters, out.status, outside));
+        let (qps, facts, status, qp_time) = (out.sqp_iters, out.qp_iters, out.status, out.qp_time);
+        let c1 = ctl.solver_counters();
+        let kkt_ns = (c1.factor_ns + c1.kkt_solve_ns) - (c0.factor_ns + c0.kkt_solve_ns);
+        steps.push(Step {
+            ms,
+            seq: *seq,
+            qps,
+            facts,
+            status,
+            outside: ms - qp_time.as_secs_f64() * 1e3,
+            as_facts: c1.active_set_wasted - c0.active_set_wasted,
+            as_ms: (c1.active_set_wasted_ns - c0.active_set_wasted_ns) as f64 * 1e-6,
+            kkt_ms: kkt_ns as f64 * 1e-6,
+        });
     }
     steps
 }
@@ -221,13 +253,13 @@ fn replay(
 /// The report of the replayed `steps` (not empty).
 fn report(ctl: &Controller, s: &Scenario, steps: &mut [Step], args: &Args) -> anyhow::Result<()> {
     let n = steps.len();
-    let mut t: Vec<f64> = steps.iter().map(|s| s.0).collect();
+    let mut t: Vec<f64> = steps.iter().map(|s| s.ms).collect();
     let (mut sqp, mut ipm) = (0u64, 0u64);
     let mut by_qps = [0usize; 4];
     for st in steps.iter() {
-        sqp += u64::from(st.2);
-        ipm += u64::from(st.3);
-        by_qps[(st.2 as usize).min(3)] += 1;
+        sqp += u64::from(st.qps);
+        ipm += u64::from(st.facts);
+        by_qps[(st.qps as usize).min(3)] += 1;
     }
     let total: f64 = t.iter().sum();
     stats::sort_samples(&mut t);
@@ -268,7 +300,7 @@ fn report(ctl: &Controller, s: &Scenario, steps: &mut [Step], args: &Args) -> an
             (c.factor_ns + c.kkt_solve_ns) as f64 * 1e-4 / total.max(1e-9),
         );
     }
-    let mut it: Vec<u32> = steps.iter().map(|s| s.3).collect();
+    let mut it: Vec<u32> = steps.iter().map(|s| s.facts).collect();
     it.sort_unstable();
     let qi = |p: f64| stats::percentile(&it, p).unwrap_or(0);
     outln!(
@@ -278,7 +310,7 @@ fn report(ctl: &Controller, s: &Scenario, steps: &mut [Step], args: &Args) -> an
         qi(99.0),
         qi(100.0)
     );
-    let mut o: Vec<f64> = steps.iter().map(|s| s.5).collect();
+    let mut o: Vec<f64> = steps.iter().map(|s| s.outside).collect();
     stats::sort_samples(&mut o);
     let qo = |p: f64| stats::percentile(&o, p).unwrap_or(f64::NAN);
     outln!(
@@ -289,19 +321,49 @@ fn report(ctl: &Controller, s: &Scenario, steps: &mut [Step], args: &Args) -> an
     );
     let mut by_status = std::collections::BTreeMap::<String, usize>::new();
     for st in steps.iter() {
-        *by_status.entry(format!("{:?}", st.4)).or_default() += 1;
+        *by_status.entry(format!("{:?}", st.status)).or_default() += 1;
     }
     let list: Vec<String> = by_status.iter().map(|(k, v)| format!("{k} {v}")).collect();
     outln!("[replay] step statuses: {}", list.join(", "));
+    bounds(steps);
     if let Some(k) = args.worst {
-        steps.sort_by(|a, b| b.0.total_cmp(&a.0));
-        for (ms, seq, sqp, ipm, status, outside) in steps.iter().take(k) {
+        steps.sort_by(|a, b| b.ms.total_cmp(&a.ms));
+        for st in steps.iter().take(k) {
             outln!(
-                "  seq {seq}: {ms:.3} ms ({outside:.3} outside the QPs), {sqp} QPs, {ipm} factorisations, {status:?}"
+                "  seq {}: {:.3} ms ({:.3} outside the QPs, {:.3} in factorisations and solves), {} QPs, {} factorisations ({} in failed active-set starts, {:.3} ms), {:?}",
+                st.seq,
+                st.ms,
+                st.outside,
+                st.kkt_ms,
+                st.qps,
+                st.facts,
+                st.as_facts,
+                st.as_ms,
+                st.status
             );
         }
     }
     Ok(())
+}
+
+/// Prints what a second core could at most buy on these steps: the step-time
+/// percentiles without the failed active-set starts (the interior-point method
+/// run beside them from the start), and with the factorisations and KKT solves
+/// twice as fast (the stage recursion split across two cores), synchronisation
+/// and contention left out.
+fn bounds(steps: &[Step]) {
+    let pct = |mut v: Vec<f64>| {
+        stats::sort_samples(&mut v);
+        let q = |p: f64| stats::percentile(&v, p).unwrap_or(f64::NAN);
+        format!("p99 {:.3}  max {:.3} ms", q(99.0), q(100.0))
+    };
+    let parallel_start = pct(steps.iter().map(|s| s.ms - s.as_ms).collect());
+    let halved_kkt = pct(steps.iter().map(|s| s.ms - 0.5 * s.kkt_ms).collect());
+    let wasted: u64 = steps.iter().map(|s| s.as_facts).sum();
+    // (a plain `println!`: a closed stdout only loses this line)
+    println!(
+        "[replay] second-core bounds: without the failed active-set starts ({wasted} factorisations): {parallel_start} | factorisations and solves twice as fast: {halved_kkt}"
+    );
 }
 
 fn main() -> anyhow::Result<()> {

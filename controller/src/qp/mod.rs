@@ -182,6 +182,9 @@ pub struct SolverCounters {
     /// Factorisations the active-set start spent on solves it handed on to the
     /// interior-point method.
     pub active_set_wasted: u64,
+    /// Their wall time, ns: what running the interior-point method alone
+    /// would have saved on those solves (an upper bound for a parallel start).
+    pub active_set_wasted_ns: u64,
     /// Active-set starts that began from the previous solve's factorisation.
     pub factorisations_reused: u64,
     /// Stalled interior-point solves that the polish finished exactly.

@@ -119,6 +119,7 @@ impl StructuredQp {
         let mut as_ok = false;
         let mut iters = 0u32;
         if warm && self.opt.formulation.active_set && self.mi > 0 && !self.cut_last {
+            let t0 = Instant::now();
             let (ok, facts) = self.active_set_solve(deadline);
             as_ok = ok;
             iters = facts;
@@ -126,6 +127,7 @@ impl StructuredQp {
                 self.stats.as_solved += 1;
             } else {
                 self.stats.as_wasted += u64::from(facts);
+                self.stats.as_wasted_ns += t0.elapsed().as_nanos() as u64;
                 // the interior-point method starts as if the attempt had not run
                 self.reset_solve_state();
                 self.warm_point(true);

@@ -161,6 +161,7 @@ impl QpSolver for StructuredQp {
         SolverCounters {
             active_set_solved: self.stats.as_solved,
             active_set_wasted: self.stats.as_wasted,
+            active_set_wasted_ns: self.stats.as_wasted_ns,
             factorisations_reused: self.stats.as_reused,
             stalls_polished: self.stats.polish_solved,
             in_place_updates: self.stats.in_place_updates,

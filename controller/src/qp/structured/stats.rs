@@ -16,6 +16,8 @@ pub struct Stats {
     /// Factorisations the active-set start spent on solves it handed to the
     /// interior-point method.
     pub as_wasted: u64,
+    /// Their wall time (the whole failed start), ns.
+    pub as_wasted_ns: u64,
     /// Active-set starts that began from the factorisation of the previous
     /// solve instead of a new one.
     pub as_reused: u64,

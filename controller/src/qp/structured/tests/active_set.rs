@@ -91,7 +91,14 @@ fn active_set_start_matches_clarabel_on_closed_loops() {
         );
         assert_eq!(almost, 0, "{name}: {almost} QPs AlmostSolved");
         assert_eq!(fresh.stats.as_reused, 0);
+        // without a deadline every failed start spends a factorisation, and its clock runs
+        assert_eq!(
+            st.stats.as_wasted > 0,
+            st.stats.as_wasted_ns > 0,
+            "{name}: failed starts' factorisations and time"
+        );
         let c = st.counters();
+        assert_eq!(c.active_set_wasted_ns, st.stats.as_wasted_ns);
         assert_eq!(
             (
                 c.active_set_solved,
