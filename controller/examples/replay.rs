@@ -65,6 +65,20 @@ struct Args {
     /// in the solver's line, not in the steps').
     #[arg(long)]
     warm_up: bool,
+    /// Sleep this long before each step, as the realtime loop waits for the
+    /// next state: on some machines a step after a pause runs much slower than
+    /// back to back (2–3× on the VM of `docs/measurements.md`), as in the real
+    /// loop.
+    #[arg(long, value_name = "MS", value_parser = pause_ms)]
+    pause_ms: Option<f64>,
+}
+
+/// A pause of 0 to 1 000 ms.
+fn pause_ms(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(p) if (0.0..=1000.0).contains(&p) => Ok(p),
+        _ => Err("expected a pause in milliseconds (0 to 1000)".into()),
+    }
 }
 
 /// The QP backends.
@@ -227,6 +241,9 @@ fn replay(
             let _ = tracing_subscriber::fmt()
                 .with_env_filter("controller=trace")
                 .try_init();
+        }
+        if let Some(p) = args.pause_ms {
+            std::thread::sleep(Duration::from_secs_f64(p * 1e-3));
         }
         let c0 = ctl.solver_counters();
         let t0 = Instant::now();
