@@ -342,7 +342,7 @@ fn report(ctl: &Controller, s: &Scenario, steps: &mut [Step], args: &Args) -> an
     }
     let list: Vec<String> = by_status.iter().map(|(k, v)| format!("{k} {v}")).collect();
     outln!("[replay] step statuses: {}", list.join(", "));
-    bounds(steps);
+    outln!("{}", bounds(steps));
     if let Some(k) = args.worst {
         steps.sort_by(|a, b| b.ms.total_cmp(&a.ms));
         for st in steps.iter().take(k) {
@@ -363,12 +363,12 @@ fn report(ctl: &Controller, s: &Scenario, steps: &mut [Step], args: &Args) -> an
     Ok(())
 }
 
-/// Prints what a second core could at most buy on these steps: the step-time
+/// What a second core could at most buy on these steps: the step-time
 /// percentiles without the failed active-set starts (the interior-point method
 /// run beside them from the start), and with the factorisations and KKT solves
 /// twice as fast (the stage recursion split across two cores), synchronisation
 /// and contention left out.
-fn bounds(steps: &[Step]) {
+fn bounds(steps: &[Step]) -> String {
     let pct = |mut v: Vec<f64>| {
         stats::sort_samples(&mut v);
         let q = |p: f64| stats::percentile(&v, p).unwrap_or(f64::NAN);
@@ -377,10 +377,9 @@ fn bounds(steps: &[Step]) {
     let parallel_start = pct(steps.iter().map(|s| s.ms - s.as_ms).collect());
     let halved_kkt = pct(steps.iter().map(|s| s.ms - 0.5 * s.kkt_ms).collect());
     let wasted: u64 = steps.iter().map(|s| s.as_facts).sum();
-    // (a plain `println!`: a closed stdout only loses this line)
-    println!(
+    format!(
         "[replay] second-core bounds: without the failed active-set starts ({wasted} factorisations): {parallel_start} | factorisations and solves twice as fast: {halved_kkt}"
-    );
+    )
 }
 
 fn main() -> anyhow::Result<()> {
